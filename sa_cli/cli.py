@@ -1,7 +1,9 @@
 """The `sa` command line: one Typer app assembled from the modules in `sa_cli/commands/`.
 
 Every `SaError` becomes one line on stderr naming the file and the problem, with exit code 2 (1 for
-a failed requested check); `--debug` shows the traceback instead.
+a failed requested check); `--debug`, anywhere on the command line, shows the traceback instead. Messages
+are printed as plain text (`sa_cli.commands._common.error_line`): a path or id holding ``[/x]`` or an
+escape sequence prints as written.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from typing import Annotated
 import typer
 
 from sa_cli import __version__
-from sa_cli.commands._common import err_console, state
+from sa_cli.commands._common import configure_consoles, error_line, state
 from sa_cli.errors import SaError
 
 app = typer.Typer(
@@ -60,6 +62,7 @@ def _root(
     ] = False,
 ) -> None:
     state.debug, state.quiet, state.verbose = debug, quiet, verbose
+    configure_consoles()
 
 
 def _register() -> None:
@@ -82,8 +85,8 @@ _register()
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the `sa` console script."""
-    args = sys.argv[1:] if argv is None else argv
-    state.debug = "--debug" in args
+    args = _debug_first(sys.argv[1:] if argv is None else list(argv))
+    state.debug = bool(args) and args[0] == "--debug"
     try:
         # standalone mode: Typer/Click report usage errors themselves (exit 2) and exit with the
         # command's code; everything else propagates to the handlers below.
@@ -91,16 +94,25 @@ def main(argv: list[str] | None = None) -> None:
     except SaError as exc:
         if state.debug:
             raise
-        err_console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        error_line(exc)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
-        err_console.print("interrupted")
+        error_line("", "interrupted")
         sys.exit(130)
     except Exception as exc:
         if state.debug:
             raise
-        err_console.print(
-            f"[red]internal error:[/red] {type(exc).__name__}: {exc} (rerun with --debug for the traceback)",
-            highlight=False, soft_wrap=True,
-        )
+        error_line(f"{type(exc).__name__}: {exc} (rerun with --debug for the traceback)", "internal error:")
         sys.exit(3)
+
+
+def _debug_first(args: list[str]) -> list[str]:
+    """`args` with every ``--debug`` before a ``--`` moved to the front, where the root option is parsed.
+
+    So ``sa log info x.mcap --debug`` works like ``sa --debug log info x.mcap``.
+    """
+    end = args.index("--") if "--" in args else len(args)
+    head = [a for a in args[:end] if a != "--debug"]
+    if len(head) == end:
+        return args
+    return ["--debug", *head, *args[end:]]

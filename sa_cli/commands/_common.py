@@ -1,15 +1,26 @@
-"""Shared pieces of the command modules: consoles, common options, progress bars, JSON printing."""
+"""Shared pieces of the command modules: consoles, common options, progress bars, JSON printing.
+
+Printing: every piece of text that is not ours (paths, trial ids, topic names, error messages, anything
+read from a recording or an input) is printed through `clean` (control characters made visible, so an
+ANSI escape in a recording cannot reach the terminal) and, inside rich markup, `esc` (markup escaped, so
+``[/x]`` or ``[link=…]`` in a name prints as written). `info`, `warn`, `out` and the CLI's error handler
+print their message as plain text: no markup, no emoji codes, no highlighting.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import re
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape as _markup_escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.text import Text
 
 from sa_cli.outputs import to_jsonable
 
@@ -17,6 +28,44 @@ T = TypeVar("T")
 
 console = Console()
 err_console = Console(stderr=True)
+
+# C0 controls but newline and tab, DEL, C1 controls, and the Unicode bidirectional overrides/isolates
+# (which reorder what a terminal shows).
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+_CONTROL_NL = re.compile(r"[\x00-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+# Width of a console that is not a terminal (piped, redirected): wide enough that no line is cut or wrapped.
+PIPE_WIDTH = 10_000
+
+
+def _visible(match: re.Match[str]) -> str:
+    code = ord(match.group())
+    return f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}"
+
+
+def clean(text: object, newlines: bool = True) -> str:
+    """`text` as a string with every control character shown as its escape (ESC -> ``\\x1b``).
+
+    Tabs are kept, and newlines unless `newlines` is False. Use on anything read from a recording or an
+    input before printing it.
+    """
+    s = str(text)
+    pattern = _CONTROL if newlines else _CONTROL_NL
+    return pattern.sub(_visible, s) if pattern.search(s) else s
+
+
+def esc(text: object) -> str:
+    """`text` for interpolating into a rich markup string: one line, control characters visible, markup escaped."""
+    return _markup_escape(clean(text, newlines=False))
+
+
+def configure_consoles() -> None:
+    """Consoles that are not terminals (output piped or redirected) do not cut lines at 80 columns.
+
+    ``$COLUMNS``, when set, is respected (rich reads it).
+    """
+    for c in (console, err_console):
+        if not c.is_terminal and not os.environ.get("COLUMNS"):
+            c.width = PIPE_WIDTH
 
 
 class _State:
@@ -71,15 +120,38 @@ def set_verbosity(quiet: bool = False, verbose: bool = False) -> None:
     state.verbose = state.verbose or verbose
 
 
-def info(message: str) -> None:
-    """A progress/status line on stderr (suppressed by --quiet)."""
+def _plain(message: object, prefix: str = "", style: str = "") -> Text:
+    body = clean(message)
+    if not prefix:
+        return Text(body)
+    return Text.assemble((prefix, style), " ", body) if body else Text(prefix, style)
+
+
+def info(message: object) -> None:
+    """A progress/status line on stderr, printed as plain text (suppressed by --quiet)."""
     if not state.quiet:
-        err_console.print(message, highlight=False)
+        err_console.print(_plain(message), highlight=False, soft_wrap=True)
 
 
-def warn(message: str) -> None:
-    """A warning line on stderr (always shown)."""
-    err_console.print(f"[yellow]warning:[/yellow] {message}", highlight=False)
+def done(message: object) -> None:
+    """A status line with a green check mark on stderr (suppressed by --quiet)."""
+    if not state.quiet:
+        err_console.print(_plain(message, "✓", "green"), highlight=False, soft_wrap=True)
+
+
+def warn(message: object) -> None:
+    """A warning line on stderr, printed as plain text (always shown)."""
+    err_console.print(_plain(message, "warning:", "yellow"), highlight=False, soft_wrap=True)
+
+
+def error_line(message: object, prefix: str = "error:") -> None:
+    """The one line of an error on stderr: a red prefix and the message as plain text."""
+    err_console.print(_plain(message, prefix, "red"), highlight=False, soft_wrap=True)
+
+
+def echo(message: object = "") -> None:
+    """A result line on stdout, plain text (control characters made visible)."""
+    typer.echo(clean(message))
 
 
 def print_json(obj: Any) -> None:
@@ -95,7 +167,7 @@ def progress(items: Iterable[T], description: str, total: int | None = None) -> 
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
         console=err_console, disable=state.quiet, transient=True,
     ) as bar:
-        task = bar.add_task(description, total=n)
+        task = bar.add_task(esc(description), total=n)
         for item in items:
             yield item
             bar.advance(task)
@@ -114,5 +186,5 @@ def progress_callback(description: str, total: int) -> tuple[Progress, Any]:
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
         console=err_console, disable=state.quiet, transient=True,
     )
-    task = bar.add_task(description, total=total)
+    task = bar.add_task(esc(description), total=total)
     return bar, lambda n=1: bar.advance(task, n)
