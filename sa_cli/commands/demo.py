@@ -16,8 +16,9 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     VerboseOpt,
+    done,
+    echo,
     executor_option,
-    info,
     print_json,
     progress_callback,
 )
@@ -29,7 +30,7 @@ def _stage(description: str, total: int) -> Iterator[Callable[..., Any]]:
     bar, advance = progress_callback(description, max(total, 1))
     with bar:
         yield lambda n=1, *_a: advance(n if isinstance(n, int) else 1)
-    info(f"[green]✓[/green] {description}")
+    done(description)
 
 
 def demo(
@@ -62,5 +63,5 @@ def demo(
                     "findings": res.findings.to_dict(orient="records"), "failures": res.failures})
         return
     for line in res.summary_lines:
-        typer.echo(line)
-    typer.echo(f"Report: {res.report.resolve()}")
+        echo(line)
+    echo(f"Report: {res.report.resolve()}")

@@ -17,7 +17,8 @@ from sa_cli.commands._common import (
     SetOpt,
     VerboseOpt,
     WorkersOpt,
-    console,
+    clean,
+    echo,
     err_console,
     executor_option,
     info,
@@ -99,20 +100,19 @@ def fit_beta(
         print_json(result.summary())
     else:
         info(f"fitted {len(result.betas)} subject(s) → {result.outputs['betas']}")
-        console.print(f"{'subject':<12} {'beta':>9} {'95% CI':>21} {'log-loss':>9} {'trials':>6}  bound",
-                      highlight=False)
+        echo(f"{'subject':<12} {'beta':>9} {'95% CI':>21} {'log-loss':>9} {'trials':>6}  bound")
         for row in result.betas.itertuples(index=False):
             ci = f"[{row.ci_low:.3g}, {row.ci_high:.3g}]"
-            console.print(
-                f"{row.subject:<12} {row.beta:>9.4g} {ci:>21} {row.logloss:>9.4f} {row.n_trials:>6}  "
-                f"{'yes' if row.at_bound else ''}", highlight=False,
+            echo(
+                f"{clean(row.subject, newlines=False):<12} {row.beta:>9.4g} {ci:>21} {row.logloss:>9.4f} "
+                f"{row.n_trials:>6}  {'yes' if row.at_bound else ''}"
             )
         if result.test is not None:
             t = result.test
-            console.print(
+            echo(
                 f"own β* vs ¬β* on held-out trials: {t.n_own_better}/{t.n} subjects better with own β*; "
                 f"mean Δlog-loss {t.mean_diff:+.4f}; paired t = {t.t:.3g} (p = {t.t_p:.3g}), "
-                f"Wilcoxon W = {t.w:.3g} (p = {t.w_p:.3g}) [one-sided]", highlight=False,
+                f"Wilcoxon W = {t.w:.3g} (p = {t.w_p:.3g}) [one-sided]"
             )
     if strict and result.failures:
         from sa_cli.pipelines.fit_beta import FitBetaFailed

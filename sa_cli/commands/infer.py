@@ -14,7 +14,8 @@ from sa_cli.commands._common import (
     QuietOpt,
     SetOpt,
     VerboseOpt,
-    console,
+    clean,
+    echo,
     info,
     print_json,
     progress_callback,
@@ -89,12 +90,11 @@ def replay_cmd(
     else:
         info(f"replayed {result.n_trials} trial(s) into {result.run_dir}")
         width = max([10, *(len(name) + 1 for name in result.summary)])
-        console.print(f"{'method':<{width}} {'correct&confident %':>20} {'mean log-loss':>14} {'final correct %':>16}")
+        echo(f"{'method':<{width}} {'correct&confident %':>20} {'mean log-loss':>14} {'final correct %':>16}")
         for name, s in result.summary.items():
-            console.print(
+            echo(
                 f"{name:<{width}} {_fmt(s['pct_correct_confident'], '.1f'):>20} {_fmt(s['mean_logloss'], '.3f'):>14} "
-                f"{_fmt(s['pct_final_correct'], '.1f'):>16}",
-                highlight=False,
+                f"{_fmt(s['pct_final_correct'], '.1f'):>16}"
             )
         if all(s["n_trials_with_true_goal"] == 0 for s in result.summary.values()):
             info("no trial records its true goal: metrics are undefined (--true-goal final labels them by their end)")
@@ -147,6 +147,6 @@ def confusion_cmd(
         info(f"wrote {result.out}")
         for name, table in result.tables.items():
             diag = ", ".join(f"{v:.2f}" for v in table.diagonal())
-            console.print(f"{name}: {result.prompts[name]} prompts; p(registered = prompted) {diag}", highlight=False)
+            echo(f"{clean(name, newlines=False)}: {result.prompts[name]} prompts; p(registered = prompted) {diag}")
     if strict and result.failures:
         raise ReplayFailed(f"{len(result.failures)} recording(s) failed", out)

@@ -15,7 +15,10 @@ from sa_cli.commands._common import (
     SchedulerOpt,
     VerboseOpt,
     WorkersOpt,
+    clean,
     console,
+    echo,
+    esc,
     executor_option,
     info,
     print_json,
@@ -81,9 +84,9 @@ def _print_info(r: dict, verbose: bool) -> None:
     from rich.table import Table
 
     console.print(
-        f"[bold]{r['path']}[/bold]  {r['format']}, {r['messages']} messages, {r['duration_s']:.2f} s"
-        + (f", schema v{r['schema_version']}" if r["schema_version"] else "")
-        + (f", map {r['map']}" if r["map"] else ""),
+        f"[bold]{esc(r['path'])}[/bold]  {r['format']}, {r['messages']} messages, {r['duration_s']:.2f} s"
+        + (f", schema v{esc(r['schema_version'])}" if r["schema_version"] else "")
+        + (f", map {esc(r['map'])}" if r["map"] else ""),
         highlight=False,
     )
     table = Table(show_edge=False, pad_edge=False)
@@ -93,8 +96,8 @@ def _print_info(r: dict, verbose: bool) -> None:
         declared = "—" if t["declared"] is None else str(t["declared"])
         style = "red" if t["declared"] is not None and t["declared"] != t["count"] else None
         table.add_row(
-            t["topic"],
-            t["type"] or f"({t['encoding']})",
+            esc(t["topic"]),
+            esc(t["type"] or f"({t['encoding']})"),
             str(t["count"]),
             declared,
             _fmt_rate(t["rate_hz"]),
@@ -105,13 +108,14 @@ def _print_info(r: dict, verbose: bool) -> None:
         console.print(f"trials: {len(r['trials'])}")
         for t in r["trials"] if verbose or len(r["trials"]) <= 10 else r["trials"][:10]:
             console.print(
-                f"  {t['trial_id']}: subject={t['subject']} interface={t['interface']} task={t['task']} "
-                f"trial={t['trial']} stage={t['stage']} assistance={t['assistance']} goals={len(t['goals'])} "
+                f"  {esc(t['trial_id'])}: subject={esc(t['subject'])} interface={esc(t['interface'])} "
+                f"task={esc(t['task'])} trial={esc(t['trial'])} stage={esc(t['stage'])} "
+                f"assistance={esc(t['assistance'])} goals={len(t['goals'])} "
                 f"steps={t['n_steps']} ({t['duration_s']:.1f} s)",
                 highlight=False,
             )
     for p in r["problems"]:
-        console.print(f"[yellow]problem:[/yellow] {p}", highlight=False)
+        console.print(f"[yellow]problem:[/yellow] {esc(p)}", highlight=False)
 
 
 @app.command("tf")
@@ -141,8 +145,8 @@ def tf_cmd(
         span = "static" if r["static"] else (
             f"{r['samples']} samples over {(int(r['last_ns']) - int(r['first_ns'])) / 1e9:.1f} s")
         if int(r["depth"]) == 0:
-            console.print(str(r["parent"]), highlight=False)
-        console.print(f"{'  ' * (int(r['depth']) + 1)}{r['child']}  ({span})", highlight=False)
+            echo(clean(r["parent"], newlines=False))
+        echo(f"{'  ' * (int(r['depth']) + 1)}{clean(r['child'], newlines=False)}  ({span})")
 
 
 @app.command("convert")

@@ -19,6 +19,7 @@ from sa_cli.commands._common import (
     SetOpt,
     VerboseOpt,
     console,
+    esc,
     info,
     print_json,
     progress_callback,
@@ -94,13 +95,13 @@ def segment(
         print_json(records[0] if len(records) == 1 and len(clouds) == 1 else records)
     else:
         for r in records:
-            console.print(f"[bold]{r['cloud']}[/bold]: {r['n_points']} points ({r['nan_dropped']} NaN dropped); "
-                          f"plane {r['plane']} with {r['n_table']} inliers; {r['n_clusters']} clusters",
+            console.print(f"[bold]{esc(r['cloud'])}[/bold]: {r['n_points']} points ({r['nan_dropped']} NaN dropped); "
+                          f"plane {esc(r['plane'])} with {r['n_table']} inliers; {r['n_clusters']} clusters",
                           highlight=False)
             for c in r["clusters"]:
                 flag = "  [yellow]may be merged[/yellow]" if c["may_be_merged"] else ""
-                console.print(f"  cluster {c['id']}: {c['n_points']} pts, centroid {c['centroid']}, "
-                              f"extent {c['extent']}{flag}", highlight=False)
+                console.print(f"  cluster {esc(c['id'])}: {c['n_points']} pts, centroid {esc(c['centroid'])}, "
+                              f"extent {esc(c['extent'])}{flag}", highlight=False)
     _failures(failures, strict)
 
 
@@ -188,12 +189,12 @@ def docking(
     else:
         for r in records:
             shapes = ", ".join(f"{s['id']}:{s['shape']}@{s['height']:.2f}m" for s in r["structures"]) or "none"
-            console.print(f"[bold]{r['cloud']}[/bold]: surfaces {shapes}; {r['n_safe']} safe of "
+            console.print(f"[bold]{esc(r['cloud'])}[/bold]: surfaces {esc(shapes)}; {r['n_safe']} safe of "
                           f"{len(r['locations'])} locations", highlight=False)
             for loc in r["locations"]:
-                console.print(f"  {loc['id']:>2} s{loc['structure_id']} {loc['status']:<10} "
+                console.print(f"  {loc['id']:>2} s{esc(loc['structure_id'])} {esc(loc['status']):<10} "
                               f"x={loc['position'][0]:+.2f} z={loc['position'][2]:+.2f} "
-                              f"yaw={loc['yaw_deg']:+.0f}°  {loc['reason']}", highlight=False)
+                              f"yaw={loc['yaw_deg']:+.0f}°  {esc(loc['reason'])}", highlight=False)
     _failures(failures, strict)
 
 
@@ -290,17 +291,12 @@ def score(
 def _print_table(df: object, title: str) -> None:
     from rich.table import Table
 
-    table = Table(title=title)
+    table = Table(title=esc(title))
     for col in df.columns:  # type: ignore[attr-defined]
-        table.add_column(str(col))
+        table.add_column(esc(col))
     for _, row in df.iterrows():  # type: ignore[attr-defined]
-        table.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in row])
-    if console.is_terminal:
-        console.print(table)
-    else:  # piped / captured: do not squeeze the table into 80 columns
-        from rich.console import Console
-
-        Console(width=200).print(table)
+        table.add_row(*[f"{v:.4g}" if isinstance(v, float) else esc(v) for v in row])
+    console.print(table)  # piped / captured: not squeezed into 80 columns (configure_consoles)
 
 
 # ---- E2's commands (grasps, descriptors, score-grasps) when present

@@ -14,6 +14,7 @@ from sa_cli.commands._common import (
     QuietOpt,
     SetOpt,
     VerboseOpt,
+    echo,
     info,
     print_json,
     progress_callback,
@@ -97,7 +98,7 @@ def grasps(
                 kinds = ", ".join(g["kind"] for g in o["grasps"]) or o.get("problem", "no grasps")
                 extra = " ".join(k for k in ("hollow", "handle") if o.get(k))
                 orient = o.get("orientation") if o.get("primitive") == "cylinder" else ""
-                typer.echo(f"  {o['object_id']}: {o['primitive']} {orient} {extra} -> {kinds}".replace("  ->", " ->"))
+                echo(f"  {o['object_id']}: {o['primitive']} {orient} {extra} -> {kinds}".replace("  ->", " ->"))
     doc = pg.grasps_document(records, cfg)
     if out is not None:
         pg.write_document(out, doc, force)
@@ -137,12 +138,12 @@ def descriptors(
     if json_:
         print_json(rec)
         return
-    typer.echo(f"{cloud}: {descriptor} radius {radius} ({rec['cloud']['n_points']} points, "
+    echo(f"{cloud}: {descriptor} radius {radius} ({rec['cloud']['n_points']} points, "
                f"{rec['nan_normals']} NaN normals)")
     if "histogram" in rec:
-        typer.echo("  " + " ".join(f"{b}:{int(v)}" for b, v in zip(rec["bins"], rec["histogram"], strict=True)))
+        echo("  " + " ".join(f"{b}:{int(v)}" for b, v in zip(rec["bins"], rec["histogram"], strict=True)))
     if "point" in rec:
-        typer.echo(f"  point {point}: {pg.jsonable(rec['point'])}")
+        echo(f"  point {point}: {pg.jsonable(rec['point'])}")
 
 
 def score_grasps(
@@ -211,7 +212,7 @@ def score_grasps(
         result["human_similarity"] = summary
         if not json_:
             m, s = summary["mean"], summary["se"]
-            typer.echo(f"grasp similarity to the human (n={summary['n']}): "
+            echo(f"grasp similarity to the human (n={summary['n']}): "
                        + ", ".join(f"{k} {m[k]:.2f} ± {s[k]:.2f}" for k in m))
         if out is not None:
             write_table(table, out, force)
@@ -241,15 +242,15 @@ def score_grasps(
     if json_:
         print_json(result)
     else:
-        typer.echo(f"{res.n_scenes} scenes, {len(res.objects)} objects")
+        echo(f"{res.n_scenes} scenes, {len(res.objects)} objects")
         for name, cm in res.confusion.items():
-            typer.echo(f"{name}: accuracy {res.accuracy[name]:.3f}")
-            typer.echo(cm.to_string())
+            echo(f"{name}: accuracy {res.accuracy[name]:.3f}")
+            echo(cm.to_string())
         c = cfg.primitives.classifier
-        typer.echo(f"Table 5.5 grasp set produced for {res.grasp_set_ok:.3f} of all {len(res.objects)} objects "
+        echo(f"Table 5.5 grasp set produced for {res.grasp_set_ok:.3f} of all {len(res.objects)} objects "
                    f"against the full truth (grasps from the {c} classifier)")
         if res.visibility_known:
-            typer.echo(f"as seen: {res.observed} objects at least {cfg.score.min_visible_fraction:.0%} in view "
+            echo(f"as seen: {res.observed} objects at least {cfg.score.min_visible_fraction:.0%} in view "
                        f"({res.occluded} occluded left out), {res.hidden_handles} handles under "
                        f"{cfg.score.min_handle_fraction:.0%} of their mug's points not expected; "
                        f"{c} accuracy {res.accuracy_observed[c]:.3f}, "

@@ -13,6 +13,7 @@ from sa_cli.commands._common import (
     QuietOpt,
     VerboseOpt,
     WorkersOpt,
+    echo,
     info,
     print_json,
     set_verbosity,
@@ -45,4 +46,4 @@ def report(
         print_json({"report": res.html, "figures": res.figures, "skipped": res.skipped})
         return
     info(f"{len(res.figures)} figure files in {res.html.parent / 'figures'}")
-    typer.echo(str(res.html))
+    echo(str(res.html))

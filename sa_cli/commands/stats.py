@@ -13,6 +13,7 @@ from sa_cli.commands._common import (
     JsonOpt,
     QuietOpt,
     VerboseOpt,
+    echo,
     info,
     print_json,
     set_verbosity,
@@ -63,9 +64,9 @@ def summarize(
 
 def _print_table(df: pd.DataFrame, title: str) -> None:
     """A plain, full-width text table (never truncated, copy-pasteable)."""
-    typer.echo(title)
-    typer.echo(df.to_string(index=False, na_rep="", float_format=lambda v: f"{v:.4g}"))
-    typer.echo("")
+    echo(title)
+    echo(df.to_string(index=False, na_rep="", float_format=lambda v: f"{v:.4g}"))
+    echo("")
 
 
 @app.command("anova")
