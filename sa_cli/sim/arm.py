@@ -32,23 +32,27 @@ from sa_cli.errors import ConfigError, SimulationError
 
 @contextlib.contextmanager
 def _quiet_stdout() -> Iterator[None]:
-    """Silence C-level prints of pybullet (it writes `argv[0]=` and build info on stdout)."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
+    """Silence C-level prints of pybullet: `argv[0]=` on stdout and the `pybullet build time` banner, which
+    it writes to stderr on import (buffered, so it would otherwise appear when the process exits)."""
+    fds = []
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+            fds.append(stream.fileno())
+        except (AttributeError, OSError, ValueError):
+            continue
+    saved = [os.dup(fd) for fd in fds]
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(devnull, fd)
+        for fd in fds:
+            os.dup2(devnull, fd)
         yield
     finally:
         with contextlib.suppress(Exception):
             ctypes.CDLL(None).fflush(None)
-        os.dup2(saved, fd)
-        os.close(saved)
+        for fd, keep in zip(fds, saved, strict=True):
+            os.dup2(keep, fd)
+            os.close(keep)
         os.close(devnull)
 
 

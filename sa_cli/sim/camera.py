@@ -132,7 +132,7 @@ def render(
     Returns:
         The organized cloud in the optical frame.
     """
-    import pybullet as p
+    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
 
     spec = spec or CameraSpec()
     spec.validate()

@@ -106,7 +106,7 @@ def add_bodies(client: int, bodies: Sequence[dict], roles: Sequence[str] | None 
     Raises:
         SimulationError: an unknown part shape.
     """
-    import pybullet as p
+    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
 
     ids: dict[str, int] = {}
     for b in bodies:
@@ -512,7 +512,7 @@ def _object_visibility(client: int, scene: dict, ids: dict[str, int], pose: np.n
     Returns:
         Object name → {"points", "unoccluded_points", "visible_fraction", "handle_points"}.
     """
-    import pybullet as p
+    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
 
     objects = [b for b in scene["bodies"] if b["role"] == "object" and b["name"] in ids]
     eye = pose[:3, 3]
@@ -573,7 +573,7 @@ def render_scene_views(
         Per view: {"xyz" (H, W, 3) float32, "label" (H, W) int32, "rgb", "world_from_camera" (4, 4)}, plus
         "visibility" (object name → counts) when asked.
     """
-    import pybullet as p
+    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
 
     client = p.connect(p.DIRECT)
     try:
