@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+import scipy.stats
 
 from sa_cli.errors import StatsError
 from sa_cli.stats.anova import anova_by, gg_epsilon, mauchly, rm_anova
@@ -176,3 +177,71 @@ def test_level_without_any_value_is_left_out_and_named():
     assert out.loc[0, "n_subjects"] == 10 and out.loc[0, "df1"] == 2
     _close(out.loc[0, "F"], ref.loc[0, "F"])
     assert "left out: method=m3" in out.loc[0, "test"]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_huynh_feldt_against_pingouin(seed):
+    df = _random_long(300 + seed, n=8 + seed, k=3 + seed % 2)
+    ours = rm_anova(df, "y", "method", "subject")
+    hf = pg.epsilon(df, dv="y", within="method", subject="subject", correction="hf")
+    _close(ours.loc[0, "eps_hf"], hf)
+    ref_p = scipy.stats.f.sf(ours.loc[0, "F"], hf * ours.loc[0, "df1"], hf * ours.loc[0, "df2"])
+    _close(ours.loc[0, "p_hf"], ref_p)
+    assert ours.loc[0, "eps"] <= ours.loc[0, "eps_hf"] <= 1.0
+
+
+def test_huynh_feldt_by_hand_and_mixed_form():
+    from sa_cli.stats.anova import hf_epsilon
+
+    # ε̂ = 0.6, d = 2, r = n − 1 = 9: (10·2·0.6 − 2)/(2·(9 − 1.2)) = 10/15.6
+    assert hf_epsilon(0.6, 2, 9) == pytest.approx(10 / 15.6)
+    assert hf_epsilon(0.99, 2, 9) == 1.0  # capped
+    assert hf_epsilon(0.7, 1, 9) == 1.0
+    # mixed design: r = n − groups (Lecoutre); 14 subjects in 2 groups
+    df = _random_long(210, n=14, k=4, groups=2)
+    out = rm_anova(df, "y", "method", "subject", between="group")
+    gg = out.loc[1, "eps"]
+    assert out.loc[1, "eps_hf"] == pytest.approx(min(1.0, (13 * 3 * gg - 2) / (3 * (12 - 3 * gg))))
+    assert np.isnan(out.loc[0, "eps_hf"])  # the between effect has no ε
+
+
+def test_constant_dependent_variable_is_nan_with_a_warning():
+    from sa_cli.stats.anova import StatsWarning
+
+    df = _random_long(4, n=6, k=3).assign(y=3.0)
+    with pytest.warns(StatsWarning, match="'y' has no variance"):
+        out = rm_anova(df, "y", "method", "subject")
+    assert np.isnan(out.loc[0, "F"]) and np.isnan(out.loc[0, "np2"]) and np.isnan(out.loc[0, "p_unc"])
+    with pytest.warns(StatsWarning, match="no variance"):
+        out = rm_anova(df.assign(group=np.where(df["subject"] < 3, "a", "b")), "y", "method", "subject",
+                       between="group")
+    assert out["F"].isna().all()
+    # no residual variance: y = subject effect + level effect exactly
+    exact = _random_long(4, n=6, k=3)
+    exact["y"] = exact["subject"] * 1.5 + exact["method"].str[1].astype(int)
+    with pytest.warns(StatsWarning, match="no residual variance"):
+        out = rm_anova(exact, "y", "method", "subject")
+    assert np.isnan(out.loc[0, "F"])
+
+
+def test_mixedlm_needs_two_subjects():
+    df = _random_long(5, n=1, k=3)
+    df = pd.concat([df.assign(y=df["y"] + i) for i in range(4)])  # several trials of one subject
+    with pytest.raises(StatsError, match="at least two subjects"):
+        rm_anova(df, "y", "method", "subject", model="mixedlm")
+
+
+def test_many_subjects_stay_linear_in_memory():
+    """32,000 subjects × 3 levels (issue 16): no rows² array; the F test equals the closed form."""
+    rng = np.random.default_rng(0)
+    n, k = 32_000, 3
+    y = rng.normal(size=(n, k)) + np.array([0.0, 0.01, 0.02])
+    df = pd.DataFrame({"subject": np.repeat(np.arange(n), k), "method": np.tile(["a", "b", "c"], n),
+                       "y": y.ravel()})
+    out = rm_anova(df, "y", "method", "subject")
+    grand = y.mean()
+    ss_a = n * np.sum((y.mean(0) - grand) ** 2)
+    ss_s = k * np.sum((y.mean(1) - grand) ** 2)
+    ss_e = np.sum((y - grand) ** 2) - ss_a - ss_s
+    assert out.loc[0, "F"] == pytest.approx((ss_a / 2) / (ss_e / (2 * (n - 1))), rel=1e-9)
+    assert out.loc[0, "df2"] == 2 * (n - 1)

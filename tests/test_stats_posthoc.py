@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+import scipy.stats
 
 from sa_cli.errors import StatsError
 from sa_cli.stats.posthoc import adjust_pvalues, pairwise_ttests, stars, welch_ttest
@@ -169,3 +170,90 @@ def test_cli_two_within_factors_posthoc_has_simple_effects(tmp_path, capsys):
     ours = [r for r in rows if r["contrast"] == "trial_type * method"]
     np.testing.assert_allclose([r["p_corr"] for r in ours], ref["p_corr"], rtol=1e-6)
     assert [r["at"] for r in ours] == list(ref["trial_type"])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_paired_effect_sizes_and_ci_against_pingouin(seed):
+    rng = np.random.default_rng(40 + seed)
+    n = 9 + seed
+    df = pd.DataFrame({"subject": np.repeat(np.arange(n), 3), "m": np.tile(["a", "b", "c"], n),
+                       "y": rng.normal(size=3 * n) + np.tile([0, 0.7, 1.1], n)})
+    ours = pairwise_ttests(df, "y", "m", "subject")
+    ref = pg.pairwise_tests(df, dv="y", within="m", subject="subject", padjust="bonf", effsize="hedges")
+    for (_, o), (_, r) in zip(ours.iterrows(), ref.iterrows(), strict=True):
+        assert o["hedges_g"] == pytest.approx(r["hedges"], rel=1e-6)
+        x = df.loc[df.m == o["a"], "y"].to_numpy()
+        y = df.loc[df.m == o["b"], "y"].to_numpy()
+        tt = pg.ttest(x, y, paired=True)
+        ci = tt["CI95"].iloc[0] if "CI95" in tt else tt["CI95%"].iloc[0]
+        assert [o["ci95_low"], o["ci95_high"]] == pytest.approx(list(ci), abs=0.006)  # pingouin rounds to 2 dp
+        assert o["cohen_dz"] == pytest.approx((x - y).mean() / (x - y).std(ddof=1))
+    # the CI by hand: mean ± t(.975, n−1)·sd/√n
+    d = df.loc[df.m == "a", "y"].to_numpy() - df.loc[df.m == "b", "y"].to_numpy()
+    half = scipy.stats.t.ppf(0.975, n - 1) * d.std(ddof=1) / np.sqrt(n)
+    assert ours.loc[0, "ci95_low"] == pytest.approx(d.mean() - half)
+
+
+def test_zero_variance_pair_is_marked_not_a_crash():
+    import warnings
+
+    # every subject made exactly the same count in a and b; c differs
+    df = pd.DataFrame({"s": np.repeat(np.arange(6), 3), "m": np.tile(["a", "b", "c"], 6),
+                       "y": np.ravel([[2, 2, 3 + i % 2] for i in range(6)]).astype(float)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning storm
+        out = pairwise_ttests(df, "y", "m", "s", padjust="holm")
+    row = out[(out.a == "a") & (out.b == "b")].iloc[0]
+    assert row["note"].startswith("no variance") and np.isnan(row["t"]) and np.isnan(row["p_unc"])
+    assert np.isnan(row["p_corr"]) and row["stars"] == ""
+    # the other two pairs form the Holm family of two
+    ok = out[out.note == ""]
+    assert len(ok) == 2 and ok["p_corr"].max() <= 1
+    from sa_cli.stats.subjective import friedman, pairwise_wilcoxon
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        wil = pairwise_wilcoxon(df, "y", "m", "s")
+    r = wil[(wil.a == "a") & (wil.b == "b")].iloc[0]
+    assert r["note"].startswith("no variance") and np.isnan(r["W"])
+    flat = friedman(df.assign(y=1.0), "y", "m", "s")
+    assert np.isnan(flat["chi2"]) and flat["note"].startswith("no variance")
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_friedman_against_pingouin_and_scipy(seed):
+    from sa_cli.stats.subjective import friedman
+
+    rng = np.random.default_rng(seed)
+    n, k = 8 + seed, 3 + seed % 2
+    y = rng.integers(1, 6, size=(n, k)).astype(float)  # ordinal answers: many ties
+    df = pd.DataFrame({"s": np.repeat(np.arange(n), k), "m": np.tile([f"l{j}" for j in range(k)], n),
+                       "y": y.ravel()})
+    ours = friedman(df, "y", "m", "s")
+    ref = pg.friedman(df, dv="y", within="m", subject="s")
+    assert ours["chi2"] == pytest.approx(ref["Q"].iloc[0], rel=1e-9)
+    assert ours["p"] == pytest.approx(ref["p_unc"].iloc[0] if "p_unc" in ref else ref["p-unc"].iloc[0], rel=1e-9)
+    assert ours["kendall_w"] == pytest.approx(ref["W"].iloc[0], rel=1e-9)
+    sp = scipy.stats.friedmanchisquare(*y.T)
+    assert ours["chi2"] == pytest.approx(sp.statistic, rel=1e-9) and ours["p"] == pytest.approx(sp.pvalue, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pairwise_wilcoxon_against_pingouin(seed):
+    from sa_cli.stats.subjective import pairwise_wilcoxon
+
+    rng = np.random.default_rng(70 + seed)
+    n = 7 + 3 * seed
+    df = pd.DataFrame({"s": np.repeat(np.arange(n), 3), "m": np.tile(["a", "b", "c"], n),
+                       "y": np.round(rng.normal(size=3 * n) * 2 + np.tile([0, 1, 2], n))})
+    ours = pairwise_wilcoxon(df, "y", "m", "s", padjust="holm")
+    assert "ties share average ranks" in ours.loc[0, "test"]
+    for _, o in ours.iterrows():
+        x = df.loc[df.m == o["a"], "y"].to_numpy()
+        y = df.loc[df.m == o["b"], "y"].to_numpy()
+        ref = pg.wilcoxon(x, y, method=wilcoxon_method(x - y))
+        assert o["W"] == pytest.approx(ref["W_val"].iloc[0] if "W_val" in ref else ref["W-val"].iloc[0])
+        assert o["p_unc"] == pytest.approx(ref["p_val"].iloc[0] if "p_val" in ref else ref["p-val"].iloc[0],
+                                           rel=1e-9)
+        assert o["rbc"] == pytest.approx(ref["RBC"].iloc[0], rel=1e-9)
+    assert list(ours["p_corr"]) == pytest.approx(list(adjust_pvalues(ours["p_unc"], "holm")))

@@ -1,10 +1,17 @@
 """Repeated-measures and mixed ANOVA (DESIGN §4, dissertation §6.6), pingouin style.
 
-Long DataFrame and column names in, one tidy row per effect out. The F tests of within-subject
-designs come from :class:`statsmodels.stats.anova.AnovaRM`; this module adds what AnovaRM lacks:
-Mauchly's test of sphericity, the Greenhouse–Geisser ε and corrected p, partial η², explicit
-listwise deletion (the removed subjects are named), mixed within × between designs, and a linear
-mixed model alternative that keeps every observation.
+Long DataFrame and column names in, one tidy row per effect out. The F tests come from the sums of
+squares of the subject × cell table (one value per subject and cell), the textbook decomposition
+that :class:`statsmodels.stats.anova.AnovaRM` also computes — but AnovaRM fits a dummy-coded OLS
+whose design matrix grows with rows × subjects (32,000 subjects: a 96,000-column matrix, issue 16);
+here every step is O(subjects · cells) and the sphericity statistics O(cells²). Beside F this module
+gives Mauchly's test of sphericity, the Greenhouse–Geisser and Huynh–Feldt ε and corrected p,
+partial η², explicit listwise deletion (the removed subjects are named), mixed within × between
+designs, and a linear mixed model alternative that keeps every observation.
+
+A dependent variable without variance (constant, or no residual variance at all) has no F test: the
+row is NaN and a :class:`StatsWarning` names the variable, instead of the F = −0.368 that rounding
+noise would give.
 
 Validated against pingouin 0.7 (``rm_anova``, ``mixed_anova``) to 1e-6 on pingouin's example data
 sets ``rm_anova``, ``rm_anova_wide``, ``rm_anova2``, ``mixed_anova``, ``mixed_anova_unbalanced`` and on
@@ -16,11 +23,15 @@ random balanced data (tests/test_stats_anova.py). Conventions follow pingouin / 
   pooled within-group covariance.
 * Mauchly's p uses the χ² approximation with R's second-order term, where k is the total number of
   repeated-measures cells.
-* The GG-corrected p uses F(max(ε·df1, 1), max(ε·df2, 1)).
+* The GG-corrected p uses F(max(ε·df1, 1), max(ε·df2, 1)); the HF-corrected p the same with the
+  Huynh–Feldt ε̃ = ((r + 1)·d·ε̂ − 2) / (d·(r − d·ε̂)), capped at 1, where d is the number of contrasts
+  and r the residual degrees of freedom of their covariance (n − 1; n − groups in a mixed design, the
+  Lecoutre (1991) form that R's ``car`` uses). For r = n − 1 this is pingouin's ``epsilon(correction="hf")``.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Literal
 
@@ -32,9 +43,16 @@ from sa_cli.errors import StatsError
 
 #: Columns of every ANOVA table returned here (one row per effect).
 ANOVA_COLUMNS = [
-    "effect", "df1", "df2", "F", "p_unc", "p_gg", "eps", "np2", "sphericity_W", "sphericity_p",
+    "effect", "df1", "df2", "F", "p_unc", "p_gg", "eps", "p_hf", "eps_hf", "np2", "sphericity_W", "sphericity_p",
     "n_subjects", "n_removed", "removed_subjects", "test",
 ]
+
+#: Relative size below which a sum of squares counts as zero (rounding noise of the decomposition).
+_ZERO_SS = 1e-12
+
+
+class StatsWarning(UserWarning):
+    """A test could not be computed for a stated reason (no variance, ...); its values are NaN."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -78,7 +96,30 @@ def gg_epsilon(m: np.ndarray) -> float:
     d = m.shape[0]
     if d <= 1:
         return 1.0
-    return float(min(np.trace(m) ** 2 / (d * np.trace(m @ m)), 1.0))
+    denom = d * np.trace(m @ m)
+    if not denom > 0:  # no variance in any contrast: ε undefined
+        return float("nan")
+    return float(min(np.trace(m) ** 2 / denom, 1.0))
+
+
+def hf_epsilon(gg: float, d: int, df_resid: float) -> float:
+    """Huynh–Feldt ε̃ from the Greenhouse–Geisser ε̂ (Lecoutre's form, see the module notes), capped at 1.
+
+    Args:
+        gg: Greenhouse–Geisser ε̂.
+        d: number of orthonormal contrasts (levels − 1).
+        df_resid: residual degrees of freedom of the contrast covariance (n − 1, or n − groups).
+
+    Returns:
+        ε̃ capped at 1; 1 when d = 1 or when d·(r − d·ε̂) ≤ 0 (very few subjects: the formula's limit
+        from above); NaN when ε̂ is NaN.
+    """
+    if d <= 1:
+        return 1.0
+    den = d * (df_resid - d * gg)
+    if not np.isfinite(gg) or den <= 0:
+        return float("nan") if not np.isfinite(gg) else 1.0
+    return float(min(((df_resid + 1) * d * gg - 2) / den, 1.0))
 
 
 def mauchly(m: np.ndarray, df_resid: float, k: int) -> tuple[float, float]:
@@ -95,6 +136,8 @@ def mauchly(m: np.ndarray, df_resid: float, k: int) -> tuple[float, float]:
     d = m.shape[0]
     if d <= 1:
         return float("nan"), 1.0
+    if not np.trace(m) > 0:  # no variance: the test is undefined
+        return float("nan"), float("nan")
     sign, logdet = np.linalg.slogdet(m)
     log_w = logdet - d * np.log(np.trace(m) / d) if sign > 0 else -np.inf
     dof = d * (d + 1) / 2 - 1
@@ -109,7 +152,30 @@ def mauchly(m: np.ndarray, df_resid: float, k: int) -> tuple[float, float]:
 
 
 def _gg_p(f_value: float, df1: float, df2: float, eps: float) -> float:
+    if not (np.isfinite(f_value) and np.isfinite(eps)):
+        return float("nan")
     return float(scipy.stats.f.sf(f_value, max(df1 * eps, 1.0), max(df2 * eps, 1.0)))
+
+
+def _f_test(ss: float, df1: float, ss_err: float, df2: float, scale: float, dv: str, effect: str) -> tuple[
+        float, float, float]:
+    """(F, p, partial η²) of one effect, NaN (with a :class:`StatsWarning`) when the error term is zero.
+
+    ``scale`` is the total sum of squares the effect belongs to: sums below ``_ZERO_SS · scale`` are
+    rounding noise (a constant variable leaves ~1e-30 of it, which would otherwise give a negative F).
+    """
+    tiny = _ZERO_SS * scale
+    if scale <= 0 or not np.isfinite(scale):
+        warnings.warn(f"{dv!r} has no variance (every value is the same): no F test for {effect!r}, "
+                      "reported as NaN", StatsWarning, stacklevel=3)
+        return float("nan"), float("nan"), float("nan")
+    if ss_err <= tiny:
+        warnings.warn(f"{dv!r} has no residual variance for {effect!r} (the error sum of squares is zero): "
+                      "F undefined, reported as NaN", StatsWarning, stacklevel=3)
+        return float("nan"), float("nan"), float("nan")
+    ss = max(ss, 0.0)
+    f_val = (ss / df1) / (ss_err / df2)
+    return float(f_val), float(scipy.stats.f.sf(f_val, df1, df2)), float(ss / (ss + ss_err))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -227,10 +293,10 @@ def rm_anova(
                          f"(removed: {_removed_str(removed) or 'none'})")
     if between is None:
         out = _within_anova(wide, long, dv, within_list, subject)
-        test = "repeated-measures ANOVA (statsmodels AnovaRM) + Mauchly + Greenhouse–Geisser"
+        test = "repeated-measures ANOVA + Mauchly + Greenhouse–Geisser / Huynh–Feldt"
     else:
         out = _mixed_anova(wide, long, dv, within_list[0], subject, between)
-        test = "mixed ANOVA (split-plot) + Mauchly + Greenhouse–Geisser"
+        test = "mixed ANOVA (split-plot) + Mauchly + Greenhouse–Geisser / Huynh–Feldt"
     if empty:
         test += f"; level(s) without any {dv} left out: {', '.join(empty)}"
     out["n_subjects"] = n
@@ -243,28 +309,57 @@ def rm_anova(
 
 def _within_anova(wide: pd.DataFrame, long: pd.DataFrame, dv: str, within: list[str],
                   subject: str) -> pd.DataFrame:
-    from statsmodels.stats.anova import AnovaRM
-
+    """One- or two-way within-subject ANOVA from the sums of squares of the (subjects × cells) table."""
     n = wide.shape[0]
-    long = long.copy()
-    long[subject] = long[subject].astype(str)
-    for w in within:
-        long[w] = long[w].astype(str)
-    table = AnovaRM(long, dv, subject, within=within).fit().anova_table
     k_total = wide.shape[1]
+    if len(within) == 1:
+        y = wide.to_numpy(dtype=float)[:, :, None]  # subjects × A × 1
+    else:
+        cols = wide.columns
+        a_lv = pd.unique(cols.get_level_values(0))
+        b_lv = pd.unique(cols.get_level_values(1))
+        full = pd.MultiIndex.from_product([a_lv, b_lv])
+        y = wide.reindex(columns=full).to_numpy(dtype=float).reshape(n, len(a_lv), len(b_lv))
+    grand = y.mean()
+    dev = y - grand
+    ss_total = float(np.sum(dev**2))
+    m_s = y.mean(axis=(1, 2))  # subject means
+    m_a = y.mean(axis=(0, 2))
+    m_b = y.mean(axis=(0, 1))
+    m_sa = y.mean(axis=2)
+    m_sb = y.mean(axis=1)
+    m_ab = y.mean(axis=0)
+    n_a, n_b = y.shape[1], y.shape[2]
+    ss_a = n * n_b * float(np.sum((m_a - grand) ** 2))
+    ss_as = n_b * float(np.sum((m_sa - m_s[:, None] - m_a[None, :] + grand) ** 2))
+    effects: list[tuple[str, float, float, float, float, np.ndarray]] = []
+    if len(within) == 1:
+        ss_as = ss_total - ss_a - n_a * float(np.sum((m_s - grand) ** 2))
+        effects.append((within[0], ss_a, n_a - 1, ss_as, (n_a - 1) * (n - 1), _contrast_cov(wide)))
+    else:
+        ss_b = n * n_a * float(np.sum((m_b - grand) ** 2))
+        ss_bs = n_a * float(np.sum((m_sb - m_s[:, None] - m_b[None, :] + grand) ** 2))
+        ss_ab = n * float(np.sum((m_ab - m_a[:, None] - m_b[None, :] + grand) ** 2))
+        resid = (y - m_sa[:, :, None] - m_sb[:, None, :] - m_ab[None] + m_s[:, None, None]
+                 + m_a[None, :, None] + m_b[None, None, :] - grand)
+        ss_abs = float(np.sum(resid**2))
+        a_name, b_name = within
+        effects += [
+            (a_name, ss_a, n_a - 1, ss_as, (n_a - 1) * (n - 1), _contrast_cov(wide.T.groupby(level=0).mean().T)),
+            (b_name, ss_b, n_b - 1, ss_bs, (n_b - 1) * (n - 1), _contrast_cov(wide.T.groupby(level=1).mean().T)),
+            (f"{a_name} * {b_name}", ss_ab, (n_a - 1) * (n_b - 1), ss_abs, (n_a - 1) * (n_b - 1) * (n - 1),
+             _contrast_cov(wide)),
+        ]
     rows = []
-    for effect, rec in table.iterrows():
-        f_val, df1, df2 = float(rec["F Value"]), float(rec["Num DF"]), float(rec["Den DF"])
-        if len(within) == 1 or ":" in effect:
-            m = _contrast_cov(wide)
-        else:
-            m = _contrast_cov(wide.T.groupby(level=effect).mean().T)
+    for effect, ss, df1, ss_err, df2, m in effects:
+        f_val, p_unc, np2 = _f_test(ss, df1, ss_err, df2, ss_total, dv, effect)
         eps = gg_epsilon(m)
+        eps_hf = hf_epsilon(eps, m.shape[0], n - 1)
         w, p_sph = mauchly(m, n - 1, k_total)
         rows.append({
-            "effect": effect.replace(":", " * "), "df1": df1, "df2": df2, "F": f_val,
-            "p_unc": float(rec["Pr > F"]), "p_gg": _gg_p(f_val, df1, df2, eps), "eps": eps,
-            "np2": f_val * df1 / (f_val * df1 + df2), "sphericity_W": w, "sphericity_p": p_sph,
+            "effect": effect, "df1": float(df1), "df2": float(df2), "F": f_val, "p_unc": p_unc,
+            "p_gg": _gg_p(f_val, df1, df2, eps), "eps": eps, "p_hf": _gg_p(f_val, df1, df2, eps_hf),
+            "eps_hf": eps_hf, "np2": np2, "sphericity_W": w, "sphericity_p": p_sph,
         })
     return pd.DataFrame(rows)
 
@@ -288,7 +383,7 @@ def _mixed_anova(wide: pd.DataFrame, long: pd.DataFrame, dv: str, within: str, s
     sizes = np.array([(groups == lv).sum() for lv in levels])
     ss_cells = np.sum(sizes[:, None] * (cell_means - grand) ** 2)
     ss_inter = ss_cells - ss_betw - ss_with
-    ss_total = np.sum((y - grand) ** 2)
+    ss_total = float(np.sum((y - grand) ** 2))
     ss_res_betw = ss_subj - ss_betw
     ss_res_with = ss_total - ss_subj - ss_with - ss_inter
     df_betw, df_with = g - 1, k - 1
@@ -299,6 +394,7 @@ def _mixed_anova(wide: pd.DataFrame, long: pd.DataFrame, dv: str, within: str, s
     resid = wide - wide.groupby(level=between).transform("mean")
     m = _contrast_cov(resid)
     eps = gg_epsilon(m)
+    eps_hf = hf_epsilon(eps, m.shape[0], df_res_betw)
     w, p_sph = mauchly(m, df_res_betw, k)
     rows = []
     for effect, ss, df1, ss_err, df2, rm in [
@@ -306,13 +402,12 @@ def _mixed_anova(wide: pd.DataFrame, long: pd.DataFrame, dv: str, within: str, s
         (within, ss_with, df_with, ss_res_with, df_res_with, True),
         (f"{between} * {within}", ss_inter, df_inter, ss_res_with, df_res_with, True),
     ]:
-        f_val = (ss / df1) / (ss_err / df2)
+        f_val, p_unc, np2 = _f_test(float(ss), df1, float(ss_err), df2, ss_total, dv, effect)
         rows.append({
-            "effect": effect, "df1": float(df1), "df2": float(df2), "F": float(f_val),
-            "p_unc": float(scipy.stats.f.sf(f_val, df1, df2)),
+            "effect": effect, "df1": float(df1), "df2": float(df2), "F": f_val, "p_unc": p_unc,
             "p_gg": _gg_p(f_val, df1, df2, eps) if rm else np.nan, "eps": eps if rm else np.nan,
-            "np2": float(ss / (ss + ss_err)), "sphericity_W": w if rm else np.nan,
-            "sphericity_p": p_sph if rm else np.nan,
+            "p_hf": _gg_p(f_val, df1, df2, eps_hf) if rm else np.nan, "eps_hf": eps_hf if rm else np.nan,
+            "np2": np2, "sphericity_W": w if rm else np.nan, "sphericity_p": p_sph if rm else np.nan,
         })
     return pd.DataFrame(rows)
 
@@ -344,6 +439,12 @@ def mixedlm_anova(
     names = {f: f"f{i}" for i, f in enumerate(factors)}
     d = d.rename(columns={**names, dv: "y", subject: "subj"})
     d["subj"] = d["subj"].astype(str)
+    n_subj = d["subj"].nunique()
+    if n_subj < 2:
+        raise StatsError(f"a linear mixed model needs at least two subjects for its random intercept "
+                         f"(found {n_subj})")
+    if d["y"].nunique() < 2:
+        raise StatsError(f"{dv!r} has no variance (every value is the same): no mixed-model test")
     terms = [f"C({names[f]})" for f in factors]
     rhs = " * ".join(terms)
     try:
@@ -361,7 +462,8 @@ def mixedlm_anova(
         effect = " * ".join(inverse.get(p, p) for p in term.split(":"))
         chi2, df1 = float(rec["statistic"]), float(rec["df_constraint"])
         rows.append({"effect": effect, "df1": df1, "df2": np.nan, "F": chi2 / df1,
-                     "p_unc": float(rec["pvalue"]), "p_gg": np.nan, "eps": np.nan, "np2": np.nan,
+                     "p_unc": float(rec["pvalue"]), "p_gg": np.nan, "eps": np.nan, "p_hf": np.nan,
+                     "eps_hf": np.nan, "np2": np.nan,
                      "sphericity_W": np.nan, "sphericity_p": np.nan})
     out = pd.DataFrame(rows)
     out["n_subjects"] = d["subj"].nunique()

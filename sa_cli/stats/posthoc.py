@@ -5,6 +5,12 @@ Long DataFrame in, tidy DataFrame out (pingouin style). Validated against pingou
 pingouin's ``rm_anova``, ``rm_anova_wide``, ``mixed_anova`` data sets and random data
 (tests/test_stats_posthoc.py). Levels are compared in sorted order (categorical order if the column
 is categorical), as pingouin does; t is mean(a − b)/se.
+
+Effect sizes of a paired contrast: Cohen's d_z = mean(a − b)/sd(a − b) and pingouin's default Hedges'
+g (d_av = mean(a − b)/√((sd_a² + sd_b²)/2), times the small-sample factor 1 − 3/(4·(2n) − 9)); the 95 %
+confidence interval is the t interval of the mean difference (pingouin ``ttest(paired=True)``'s
+``CI95``). A pair whose differences have no variance (every subject has the same difference, e.g.
+the same count in both conditions) has no t test: its row is NaN with ``note`` "no variance".
 """
 
 from __future__ import annotations
@@ -21,8 +27,8 @@ from sa_cli.errors import StatsError
 
 #: Columns of :func:`pairwise_ttests`.
 PAIRWISE_COLUMNS = [
-    "contrast", "a", "b", "n", "mean_a", "mean_b", "diff", "t", "df", "p_unc", "p_corr", "p_adjust",
-    "stars", "cohen_dz", "n_removed", "removed_subjects", "test",
+    "contrast", "a", "b", "n", "mean_a", "mean_b", "diff", "ci95_low", "ci95_high", "t", "df", "p_unc", "p_corr",
+    "p_adjust", "stars", "cohen_dz", "hedges_g", "note", "n_removed", "removed_subjects", "test",
 ]
 
 #: Columns of :func:`simple_effects_ttests`: those of :func:`pairwise_ttests` plus ``at``.
@@ -89,6 +95,41 @@ def _levels(series: pd.Series) -> list:
     return sorted(series.dropna().unique())
 
 
+def paired_contrast(x: np.ndarray, y: np.ndarray, contrast: str = "", a: object = "a",
+                    b: object = "b") -> dict:
+    """Paired t-test of x − y with its effect sizes and 95 % CI (one row of :func:`pairwise_ttests`).
+
+    Args:
+        x, y: paired values (same subjects, same order, no NaN).
+        contrast, a, b: labels copied into the row.
+
+    Returns:
+        A dict with the :data:`PAIRWISE_COLUMNS` of one test (without the correction columns); t, p and
+        the effect sizes are NaN and ``note`` is "no variance" when every difference is the same.
+    """
+    d = x - y
+    n = len(d)
+    mean = float(d.mean()) if n else float("nan")
+    sd = float(d.std(ddof=1)) if n > 1 else float("nan")
+    row = {"contrast": contrast, "a": a, "b": b, "n": n, "mean_a": float(x.mean()) if n else np.nan,
+           "mean_b": float(y.mean()) if n else np.nan, "diff": mean, "df": float(n - 1), "note": ""}
+    if not (n > 1 and sd > 1e-12 * max(1.0, abs(mean))):
+        row.update(t=np.nan, p_unc=np.nan, ci95_low=np.nan, ci95_high=np.nan, cohen_dz=np.nan, hedges_g=np.nan,
+                   note="no variance" if n > 1 else "fewer than two subjects")
+        if n > 1:
+            row["note"] = f"no variance (every difference is {mean:g})"
+            row["ci95_low"] = row["ci95_high"] = mean
+        return row
+    se = sd / np.sqrt(n)
+    t = mean / se
+    half = float(scipy.stats.t.ppf(0.975, n - 1)) * se
+    sd_av = np.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2)
+    d_av = mean / sd_av if sd_av > 0 else np.nan
+    row.update(t=float(t), p_unc=float(2 * scipy.stats.t.sf(abs(t), n - 1)), ci95_low=mean - half,
+               ci95_high=mean + half, cohen_dz=mean / sd, hedges_g=float(d_av * (1 - 3 / (4 * 2 * n - 9))))
+    return row
+
+
 def pairwise_ttests(
     data: pd.DataFrame,
     dv: str,
@@ -130,17 +171,7 @@ def pairwise_ttests(
     if complete.shape[0] < 2:
         raise StatsError(f"fewer than two subjects with every level of {within!r}")
     todo = list(pairs) if pairs is not None else list(combinations(levels, 2))
-    rows = []
-    for a, b in todo:
-        x, y = complete[a].to_numpy(float), complete[b].to_numpy(float)
-        d = x - y
-        n = len(d)
-        sd = d.std(ddof=1)
-        t = d.mean() / (sd / np.sqrt(n)) if sd > 0 else (np.nan if d.mean() == 0 else np.sign(d.mean()) * np.inf)
-        p = float(2 * scipy.stats.t.sf(abs(t), n - 1)) if np.isfinite(t) else (0.0 if np.isinf(t) else np.nan)
-        rows.append({"contrast": within, "a": a, "b": b, "n": n, "mean_a": x.mean(), "mean_b": y.mean(),
-                     "diff": d.mean(), "t": float(t), "df": float(n - 1), "p_unc": p,
-                     "cohen_dz": d.mean() / sd if sd > 0 else np.nan})
+    rows = [paired_contrast(complete[a].to_numpy(float), complete[b].to_numpy(float), within, a, b) for a, b in todo]
     out = pd.DataFrame(rows)
     out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)
     out["p_adjust"] = padjust

@@ -1,10 +1,18 @@
-"""Likert items (DESIGN §4, Fig 6.11): descriptive summary and Wilcoxon signed-rank between methods.
+"""Likert items (DESIGN §4, Fig 6.11) and the nonparametric pair: Friedman and Wilcoxon signed-rank.
 
 Long DataFrame in, tidy DataFrame out. The Wilcoxon test is scipy's ``wilcoxon`` (two-sided,
 zero differences dropped — "wilcox" zero method; exact distribution for n ≤ 50 without ties or zeros,
 else the normal approximation with tie and continuity correction as R's ``wilcox.test``, see
 :func:`wilcoxon_method`), the call pingouin's
 ``wilcoxon`` makes; validated against pingouin 0.7 to 1e-6 (tests/test_stats_posthoc.py).
+
+Ties and zeros are handled as scipy handles them, and each row says so in ``test``: zero differences
+are dropped before ranking (``zero_method="wilcox"``), tied absolute differences share their average
+rank, and with any tie or zero the p-value is the normal approximation with the tie correction of the
+variance and the continuity correction. A pair whose differences are all zero has no test: NaN with
+``note`` "no variance". :func:`friedman` is Friedman's χ² on within-subject ranks (average ranks for
+ties) with the tie correction, and Kendall's W — pingouin's ``friedman`` (and scipy's
+``friedmanchisquare``), validated against both.
 """
 
 from __future__ import annotations
@@ -22,6 +30,14 @@ from sa_cli.stats.posthoc import _levels, adjust_pvalues, stars
 
 #: Columns of :func:`likert_summary` (after the grouping columns).
 SUMMARY_COLUMNS = ["n", "median", "mean", "sd", "min", "max"]
+#: Columns of :func:`pairwise_wilcoxon`.
+PAIRED_WILCOXON_COLUMNS = [
+    "contrast", "a", "b", "n", "median_a", "median_b", "W", "p_unc", "p_corr", "p_adjust", "stars", "rbc", "note",
+    "n_removed", "removed_subjects", "test",
+]
+#: What :func:`pairwise_wilcoxon` / :func:`likert_wilcoxon` rows say about ties.
+WILCOXON_TIES = ("zero differences dropped (scipy zero_method='wilcox'), ties share average ranks; exact p "
+                 "for n ≤ 50 without ties or zeros, else normal approximation with tie and continuity correction")
 #: Columns of :func:`likert_wilcoxon`.
 WILCOXON_COLUMNS = [
     "question", "a", "b", "n", "median_a", "median_b", "W", "p_unc", "p_corr", "p_adjust", "stars", "test",
@@ -107,17 +123,132 @@ def likert_wilcoxon(
         fam = []
         for a, b in combinations(_levels(part[within]), 2):
             pair = wide[[a, b]].dropna()
-            d = pair[a].to_numpy(float) - pair[b].to_numpy(float)
-            if len(d) == 0 or np.all(d == 0):
-                w, p = np.nan, np.nan
-            else:
-                res = scipy.stats.wilcoxon(pair[a], pair[b], alternative="two-sided",
-                                             method=wilcoxon_method(d), correction=True)
-                w, p = float(res.statistic), float(res.pvalue)
+            w, p, _, _ = wilcoxon_pair(pair[a].to_numpy(float), pair[b].to_numpy(float))
             fam.append({"question": q, "a": a, "b": b, "n": len(pair), "median_a": pair[a].median(),
                         "median_b": pair[b].median(), "W": w, "p_unc": p})
         corr = adjust_pvalues([r["p_unc"] for r in fam], padjust)
         for r, pc in zip(fam, corr, strict=True):
-            r.update(p_corr=pc, p_adjust=padjust, stars=stars(pc), test=f"Wilcoxon signed-rank, {padjust}")
+            r.update(p_corr=pc, p_adjust=padjust, stars=stars(pc),
+                     test=f"Wilcoxon signed-rank, {padjust}; {WILCOXON_TIES}")
         rows.extend(fam)
     return pd.DataFrame(rows, columns=WILCOXON_COLUMNS)
+
+
+def _wide_complete(data: pd.DataFrame, dv: str, within: str, subject: str) -> tuple[pd.DataFrame, list]:
+    """Subject × level means of ``dv`` with every level present (listwise), and the removed subjects."""
+    missing = [c for c in (dv, within, subject) if c not in data.columns]
+    if missing:
+        raise StatsError(f"missing column(s): {', '.join(missing)}")
+    levels = _levels(data[within])
+    wide = data.pivot_table(index=subject, columns=within, values=dv, aggfunc="mean", observed=True)
+    wide = wide.reindex(columns=levels)
+    complete = wide.dropna()
+    removed = [s for s in pd.unique(data[subject]) if s not in set(complete.index)]
+    return complete, removed
+
+
+def wilcoxon_pair(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, str]:
+    """Two-sided Wilcoxon signed-rank test of paired x, y (scipy, ties as in :data:`WILCOXON_TIES`).
+
+    Returns:
+        (W, p, matched-pairs rank-biserial r, note); NaN and "no variance" when every difference is 0.
+    """
+    d = np.asarray(x, float) - np.asarray(y, float)
+    if len(d) == 0:
+        return np.nan, np.nan, np.nan, "no subjects"
+    if np.all(d == 0):
+        return np.nan, np.nan, np.nan, "no variance (every difference is 0)"
+    res = scipy.stats.wilcoxon(x, y, alternative="two-sided", method=wilcoxon_method(d), correction=True)
+    nz = d[d != 0]
+    r = scipy.stats.rankdata(np.abs(nz))
+    rbc = float((np.sum(r[nz > 0]) - np.sum(r[nz < 0])) / r.sum())
+    return float(res.statistic), float(res.pvalue), rbc, ""
+
+
+def pairwise_wilcoxon(
+    data: pd.DataFrame,
+    dv: str,
+    within: str,
+    subject: str,
+    padjust: Literal["bonferroni", "holm", "none"] = "bonferroni",
+) -> pd.DataFrame:
+    """Wilcoxon signed-rank tests between every pair of levels of ``within`` (subject means per level).
+
+    Subjects missing a level are removed from every test (listwise, as in :func:`friedman`) and named.
+
+    Args:
+        data: long table.
+        dv: dependent variable.
+        within: within-subject factor.
+        subject: subject column.
+        padjust: correction over the family of pairs.
+
+    Returns:
+        One row per pair, :data:`PAIRED_WILCOXON_COLUMNS` (``W`` the smaller signed-rank sum, ``rbc`` the
+        matched-pairs rank-biserial correlation, pingouin's ``RBC``).
+
+    Raises:
+        StatsError: missing columns.
+    """
+    complete, removed = _wide_complete(data, dv, within, subject)
+    rows = []
+    for a, b in combinations(list(complete.columns), 2):
+        x, y = complete[a].to_numpy(float), complete[b].to_numpy(float)
+        w, p, rbc, note = wilcoxon_pair(x, y)
+        rows.append({"contrast": within, "a": a, "b": b, "n": len(x), "median_a": float(np.median(x)) if len(x)
+                     else np.nan, "median_b": float(np.median(y)) if len(y) else np.nan, "W": w, "p_unc": p,
+                     "rbc": rbc, "note": note})
+    if not rows:
+        return pd.DataFrame(columns=PAIRED_WILCOXON_COLUMNS)
+    out = pd.DataFrame(rows)
+    out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)
+    out["p_adjust"] = padjust
+    out["stars"] = [stars(p) for p in out["p_corr"]]
+    out["n_removed"] = len(removed)
+    out["removed_subjects"] = ",".join(map(str, removed))
+    out["test"] = f"Wilcoxon signed-rank, {padjust} correction; {WILCOXON_TIES}"
+    return out[PAIRED_WILCOXON_COLUMNS]
+
+
+def friedman(data: pd.DataFrame, dv: str, within: str, subject: str) -> dict:
+    """Friedman's test of ``dv`` over the levels of ``within`` (subject means per level, listwise).
+
+    Q = 12·Σ R_j² / (n·k·(k+1)) − 3·n·(k+1) on within-subject ranks (average ranks for ties), divided by
+    the tie correction 1 − Σ(t³ − t)/(n·k·(k² − 1)); p from χ²(k − 1); Kendall's W = Q / (n·(k − 1)).
+
+    Args:
+        data: long table.
+        dv: dependent variable.
+        within: within-subject factor (at least two levels).
+        subject: subject column.
+
+    Returns:
+        ``{"n", "k", "chi2", "df", "p", "kendall_w", "note", "n_removed", "removed_subjects", "test"}``;
+        chi2/p/W NaN with ``note`` "no variance" when every subject gives every level the same value.
+
+    Raises:
+        StatsError: missing columns, fewer than two levels or two complete subjects.
+    """
+    complete, removed = _wide_complete(data, dv, within, subject)
+    n, k = complete.shape
+    if k < 2:
+        raise StatsError(f"Friedman's test needs at least two levels of {within!r}")
+    if n < 2:
+        raise StatsError(f"Friedman's test needs at least two subjects with every level of {within!r}")
+    x = complete.to_numpy(float)
+    ranks = scipy.stats.rankdata(x, axis=1)
+    ties = 0.0
+    for row in x:
+        _, counts = np.unique(row, return_counts=True)
+        ties += float(np.sum(counts**3 - counts))
+    corr = 1 - ties / (n * k * (k * k - 1))
+    out = {"n": n, "k": k, "df": float(k - 1), "note": "", "n_removed": len(removed),
+           "removed_subjects": ",".join(map(str, removed)),
+           "test": "Friedman χ² on within-subject ranks (average ranks for ties, tie-corrected), Kendall's W"}
+    if corr <= 1e-12:
+        out.update(chi2=np.nan, p=np.nan, kendall_w=np.nan, note="no variance (every subject ties every level)")
+        return out
+    r_sum = ranks.sum(axis=0)
+    q = (12 / (n * k * (k + 1)) * float(np.sum(r_sum**2)) - 3 * n * (k + 1)) / corr
+    out.update(chi2=float(q), p=float(scipy.stats.chi2.sf(q, k - 1)), kendall_w=float(q / (n * (k - 1))))
+    return out
