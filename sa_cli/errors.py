@@ -56,3 +56,11 @@ class CheckFailed(SaError):
     """A requested check was run and failed (exit code 1, not 2)."""
 
     exit_code = 1
+
+
+class IncompleteRunError(SaError):
+    """A run or study directory has no ``manifest.json``: it was interrupted or is still being written."""
+
+
+class ResourceLimitError(SaError):
+    """An input asks for more memory or work than the configured cap allows (a decompression bomb, a huge count)."""

@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import platform
+import shutil
 import sys
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
@@ -106,6 +107,9 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
     path = Path(path)
     digest = hashlib.sha256()
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    if path.is_dir() and (path / "text_data").is_dir() and (path / "stats").is_dir():
+        # a HARMONIC run folder: what sa reads of it (its videos would take minutes to hash)
+        files = [p for p in files if p.relative_to(path).parts[0] in ("text_data", "stats")]
     for file in files:
         if path.is_dir():
             digest.update(str(file.relative_to(path)).encode())
@@ -153,3 +157,124 @@ def write_manifest(
     """Write `run_dir/manifest.json` (always replaced: it describes the run that wrote the directory)."""
     manifest = build_manifest(inputs, config, seed, extra)
     return write_json(Path(run_dir) / "manifest.json", manifest, force=True)
+
+
+# ---------------------------------------------------------------------------------------- run directories
+
+PARTIAL_SUFFIX = ".partial"  # hidden siblings `.NAME.XXXX.partial` hold a run directory being built
+
+
+def stale_partials(out: str | Path) -> list[Path]:
+    """Hidden temporary siblings a run into `out` left behind (an interrupted or crashed run)."""
+    out = Path(out)
+    if not out.parent.is_dir():
+        return []
+    return sorted(
+        p for p in out.parent.iterdir()
+        if p.name.startswith(f".{out.name}.") and (p.name.endswith(PARTIAL_SUFFIX) or p.name.endswith(".old"))
+    )
+
+
+def _replaceable(out: Path) -> bool:
+    """An existing `out` that --force may replace: a file, an empty folder, or a run (has manifest.json)."""
+    if not out.is_dir():
+        return True
+    entries = [p for p in out.iterdir() if not p.name.startswith(".")]
+    return not entries or (out / "manifest.json").is_file()
+
+
+@contextlib.contextmanager
+def run_directory(out: str | Path, force: bool = False) -> Iterator[Path]:
+    """Build a run directory in a hidden temporary sibling; rename it onto `out` when the block succeeds.
+
+    Two runs on one `out` cannot mix their files: each builds its own sibling, and the second to finish
+    is refused (`OutputExistsError`) unless `force`. An interrupted run leaves no `out` (its sibling is
+    removed; one killed outright leaves a hidden ``.NAME.*.partial`` that `--force` removes). With
+    `force`, an existing run (a folder with ``manifest.json``), an empty folder or a file is replaced
+    whole; a non-empty folder without a manifest is refused (it is not ours to delete).
+
+    Yields:
+        The temporary folder to write into (write ``manifest.json`` last).
+
+    Raises:
+        OutputExistsError: `out` exists (without `force`), appeared while the run was built, or is a
+            non-empty folder that is not a run directory.
+    """
+    out = Path(out)
+    if force:
+        for stale in stale_partials(out):
+            shutil.rmtree(stale, ignore_errors=True) if stale.is_dir() else stale.unlink(missing_ok=True)
+    check_writable(out, force)
+    if out.exists() and not _replaceable(out):
+        raise OutputExistsError("exists and is not a run directory (no manifest.json); not replaced", out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=PARTIAL_SUFFIX, dir=out.parent))
+    try:
+        yield tmp
+        _publish(tmp, out, force)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _publish(tmp: Path, out: Path, force: bool) -> None:
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; give the run the mode a plain mkdir would
+    old: Path | None = None
+    if out.exists() or out.is_symlink():
+        if not force:
+            raise OutputExistsError("appeared while this run was being written (another run?); not replaced", out)
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+        os.rmdir(old)
+        os.rename(out, old)
+    try:
+        os.rename(tmp, out)
+    except OSError as exc:
+        if old is not None:
+            os.rename(old, out)
+        raise OutputExistsError(f"cannot move the finished run into place ({exc.strerror})", out) from None
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink(missing_ok=True)
+
+
+def require_complete(run: str | Path, what: str = "run directory") -> Path:
+    """Refuse a run directory without ``manifest.json`` (an interrupted or still running run).
+
+    Raises:
+        SchemaError: `run` is not a folder. IncompleteRunError: it has no manifest.json.
+    """
+    from sa_cli.errors import IncompleteRunError, SchemaError
+
+    run = Path(run)
+    if not run.is_dir():
+        raise SchemaError(f"not a {what} (no such folder)", run)
+    if not (run / "manifest.json").is_file():
+        raise IncompleteRunError(
+            f"incomplete {what}: no manifest.json (interrupted or still being written); rerun the command that "
+            "writes it",
+            run,
+        )
+    return run
+
+
+def incomplete_studies(paths: Sequence[str | Path]) -> list[Path]:
+    """Study folders among (or above) `paths` that have ``logs/`` but no ``manifest.json``.
+
+    A study written by `sa simulate study` gets its manifest last; a folder whose ``logs/`` sits beside
+    nothing but the study's own files (study.toml, subjects.csv, likert.csv) and no manifest was
+    interrupted (by an older `sa`, or killed outright) and may hold only part of the study.
+    """
+    own = {"logs", "study.toml", "subjects.csv", "likert.csv"}
+    found: list[Path] = []
+    for p in map(Path, paths):
+        for folder in ([p, p.parent] if p.is_dir() else [p.parent, p.parent.parent]):
+            logs = folder / "logs"
+            if not logs.is_dir() or (folder / "manifest.json").exists() or folder in found:
+                continue
+            if p.resolve() != folder.resolve() and logs.resolve() not in [p.resolve(), *p.resolve().parents]:
+                continue
+            names = {q.name for q in folder.iterdir() if not q.name.startswith(".")}
+            if names <= own:
+                found.append(folder)
+    return found

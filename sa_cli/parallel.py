@@ -112,13 +112,36 @@ def map_ordered(
                 if on_done:
                     on_done(1)
             return out
-        with ProcessPoolExecutor(max_workers=min(ex.workers, len(items)), mp_context=mp_context) as pool:
+        pool = ProcessPoolExecutor(max_workers=min(ex.workers, len(items)), mp_context=mp_context,
+                                   initializer=_ignore_sigint)
+        try:
             futures = [pool.submit(func, item) for item in items]
             for _ in as_completed(futures):
                 if on_done:
                     on_done(1)
             return [f.result() for f in futures]
+        except BaseException:
+            # Ctrl-C (or a failed item): stop now, not when every queued item has run
+            _stop_pool(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
     return _map_dask(func, items, ex, on_done)
+
+
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C is the parent's to handle (it stops the workers), not a traceback each."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued items and terminate the running workers of `pool`."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        if proc.is_alive():
+            proc.terminate()
 
 
 def _map_dask(func: Callable[[T], R], items: list[T], ex: ExecutorConfig,

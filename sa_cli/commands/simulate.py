@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from sa_cli.commands._common import (
     ExecutorOpt,
@@ -15,6 +16,8 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     VerboseOpt,
+    echo,
+    err_console,
     executor_option,
     info,
     print_json,
@@ -60,9 +63,14 @@ def study(
     eff = load_design(design)
     n = len(allocate_subjects(eff, subjects))
     bar, advance = progress_callback("Simulating subjects", n)
-    with bar:
-        result = simulate_study(out, design=design, n_subjects=subjects, seed=seed, fmt=fmt, storage=storage,
-                                workers=workers, executor=ex, force=force, on_progress=advance)
+    try:
+        with bar:
+            result = simulate_study(out, design=design, n_subjects=subjects, seed=seed, fmt=fmt, storage=storage,
+                                    workers=workers, executor=ex, force=force, on_progress=advance)
+    except KeyboardInterrupt:
+        # the study is built in a hidden sibling folder, removed on the way out: nothing half-written at OUT
+        err_console.print(f"interrupted: no study written to {escape(str(out))}", highlight=False)
+        raise typer.Exit(130) from None
     summary = {
         "out": str(result.out), "subjects": result.n_subjects, "trials": result.n_trials,
         "recordings": len(result.files), "format": fmt, "seed": seed,
@@ -71,7 +79,7 @@ def study(
         print_json(summary)
     else:
         info(f"wrote {len(result.files)} recordings of {result.n_subjects} subjects to {result.out / 'logs'}")
-        typer.echo(str(result.out))
+        echo(str(result.out))
 
 
 @app.command("trial")
@@ -121,7 +129,7 @@ def trial(
         print_json(summary)
     else:
         info(json.dumps({k: v for k, v in summary.items() if k != "subject"}))
-        typer.echo(str(out))
+        echo(str(out))
 
 
 try:  # the BMI helper provides `sa simulate bmi`

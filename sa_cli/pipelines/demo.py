@@ -138,7 +138,7 @@ def run_demo(
     with stage("Replaying 4 methods", len(cfg.methods)) as advance:
         check_writable(run / "trials.parquet", force)
         betas, beta_warnings = betas_for(usable, read_betas(targets["betas"]), cfg.rbii.beta)
-        write_run(run, usable, cfg, None, betas, [logs, targets["betas"]], advance, seed, extra={
+        write_run(run, usable, cfg, None, betas, [logs, targets["betas"]], advance, seed, force=force, extra={
             "failures": [{"path": p, "error": m} for p, m in read_failures], "warnings": beta_warnings})
     timings["replay"] = time.perf_counter() - t0
 

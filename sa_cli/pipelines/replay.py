@@ -32,7 +32,7 @@ from sa_cli.algorithms.inference import (
 )
 from sa_cli.config import build_config
 from sa_cli.errors import ConfigError, SaError, SchemaError
-from sa_cli.outputs import check_writable, write_json, write_manifest, write_table
+from sa_cli.outputs import check_writable, incomplete_studies, run_directory, write_json, write_manifest, write_table
 
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
 
@@ -348,6 +348,8 @@ def replay(
         elif tr.n_goals == 0:
             failures.append((tr.source, f"trial {tr.trial_id}: no goals (give --goals FILE)"))
         else:
+    warnings = [f"{p}: study folder without manifest.json (interrupted `sa simulate study`?): it may hold only "
+                "part of the study" for p in incomplete_studies(paths)] + list(warnings)
             usable.append(tr)
     if not usable:
         detail = "; ".join(f"{p}: {m}" for p, m in failures[:3])
@@ -360,7 +362,7 @@ def replay(
         confusion, confusion_warnings = confusion_for(usable, confusion_tables, confusion_table(cfg.argall))
         warnings += confusion_warnings
     inputs = [*files] + [p for p in (goals_path, betas_path, confusion_path, config_path) if p]
-    summary = write_run(out, usable, cfg, methods, betas, inputs, on_progress, confusion=confusion, extra={
+    summary = write_run(out, usable, cfg, methods, betas, inputs, on_progress, confusion=confusion, force=force, extra={
         "topic_map": topic_map, "true_goal": true_goal, "betas": str(betas_path) if betas_path else None,
         "confusion": str(confusion_path) if confusion_path else None,
         "failures": [{"path": p, "error": m} for p, m in failures], "warnings": warnings,
@@ -377,6 +379,7 @@ def write_run(
     cfg: InferenceConfig,
     methods: Sequence[str] | None,
     betas: np.ndarray,
+    force: bool = False,
     inputs: Sequence[str | Path],
     on_progress: Callable[[int], object] | None = None,
     seed: int | None = None,
@@ -393,19 +396,19 @@ def write_run(
     methods = list(methods or cfg.methods)
     beliefs, predictions, _, _ = replay_trials(trials, cfg, methods, betas, on_progress, confusion=confusion)
     summary = summarize(predictions)
-    out.mkdir(parents=True, exist_ok=True)
-    write_table(trial_rows(trials, betas, cfg.rate), out / "trials.parquet", force=True)
-    write_table(beliefs, out / "beliefs.parquet", force=True)
-    write_table(predictions, out / "predictions.parquet", force=True)
-    write_json(out / "summary.json", summary, force=True)
-    if any(tr.human_predictions for tr in trials):
-        # the observers of the human-inference study (§6.5.1), for Fig 6.5
-        from sa_cli.stats.metrics import human_inference_table
+    with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
+        write_table(trial_rows(trials, betas, cfg.rate), tmp / "trials.parquet", force=True)
+        write_table(beliefs, tmp / "beliefs.parquet", force=True)
+        write_table(predictions, tmp / "predictions.parquet", force=True)
+        write_json(tmp / "summary.json", summary, force=True)
+        if any(tr.human_predictions for tr in trials):
+            # the observers of the human-inference study (§6.5.1), for Fig 6.5
+            from sa_cli.stats.metrics import human_inference_table
 
-        human = human_inference_table(trials)
-        write_table(human, out / "metrics" / "human_inference.csv", force=True)
-        write_table(human, out / "metrics" / "human_inference.parquet", force=True)
-    write_manifest(out, inputs, {"inference": cfg}, seed=seed, extra={
-        "methods": methods, "rate": cfg.rate, "n_trials": len(trials), **(extra or {}),
-    })
+            human = human_inference_table(trials)
+            write_table(human, tmp / "metrics" / "human_inference.csv", force=True)
+            write_table(human, tmp / "metrics" / "human_inference.parquet", force=True)
+        write_manifest(tmp, inputs, {"inference": cfg}, seed=seed, extra={
+            "methods": methods, "rate": cfg.rate, "n_trials": len(trials), **(extra or {}),
+        })
     return summary

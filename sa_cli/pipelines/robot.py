@@ -29,6 +29,7 @@ import pandas as pd
 from sa_cli.errors import ConfigError, SaError, SchemaError, SimulationError
 from sa_cli.outputs import check_writable, to_jsonable, write_json, write_manifest, write_table
 from sa_cli.replay.trial import Trial
+from sa_cli.safe_names import safe_component
 
 Progress = Callable[[int], Any] | None
 
@@ -203,7 +204,7 @@ def replay_trial(
             if frame_path is not None and k % every == 0:
                 target = pos[k] * 0.5 + np.array([0.0, 0.0, 0.15])
                 rgb = arm.render(cfg.frame_width, cfg.frame_height, target=target, distance=1.3)
-                out = frame_path / f"{trial.trial_id}_{k:05d}.png"
+                out = frame_path / f"{safe_component(trial.trial_id)}_{k:05d}.png"
                 check_writable(out, force)
                 _write_png(out, rgb)
                 frames.append(str(out))

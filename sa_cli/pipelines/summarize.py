@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import SchemaError, StatsError
-from sa_cli.outputs import check_writable, write_json, write_table
+from sa_cli.outputs import check_writable, require_complete, write_json, write_table
 from sa_cli.stats.anova import anova_by
 from sa_cli.stats.metrics import (
     CONFIDENCE_THRESHOLD,
@@ -135,6 +135,8 @@ def summarize_run(
     run = Path(run_dir)
     say = on_progress or (lambda _msg: None)
     res = SummaryResult(run)
+    if (run / "trials.parquet").exists():
+        require_complete(run)  # a run without manifest.json was interrupted: its tables may be partial
     check_writable(run / "metrics" / "trial_metrics.csv", force)
     trials, predictions = load_run(run)
     recorded_betas, study_dirs = _replay_inputs(run)

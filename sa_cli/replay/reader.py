@@ -400,7 +400,7 @@ def expand_paths(paths: list[str | Path] | tuple[str | Path, ...] | str | Path) 
         if p.is_dir() and not (p / "metadata.yaml").exists():
             found = []
             for q in sorted(p.rglob("*")):
-                if q.name.startswith("."):  # temporary files of atomic writes, hidden files
+                if any(part.startswith(".") for part in q.relative_to(p).parts):  # atomic-write temps, hidden
                     continue
                 if q.is_dir() and (q / "metadata.yaml").exists():
                     found.append(q)

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import SaError
-from sa_cli.outputs import check_writable, write_text
+from sa_cli.outputs import check_writable, require_complete, write_text
 from sa_cli.report import figures as F
 
 #: Figure stem → caption.
@@ -83,6 +83,8 @@ def build_report(
     run = Path(run_dir)
     out_dir = Path(out) if out is not None else run
     say = on_progress or (lambda _m: None)
+    if (run / "trials.parquet").exists():
+        require_complete(run)  # a run without manifest.json was interrupted: its tables may be partial
     report_path = check_writable(out_dir / "report.html", force)
     if not (run / "stats" / "findings.csv").exists():
         from sa_cli.pipelines.summarize import summarize_run

@@ -36,6 +36,7 @@ from sa_cli.config import from_dict, load_toml, merge
 from sa_cli.errors import ConfigError, SaError, SimulationError
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.replay.trial import GROUPS, INTERFACES, HumanPrediction, Trial, TrialInfo
+from sa_cli.safe_names import safe_component
 from sa_cli.sim.kinematics import quat_from_rpy
 from sa_cli.sim.users import (
     TRAIT_NAMES,
@@ -51,6 +52,10 @@ BUILTIN_DESIGNS = ("chapter6", "small")
 FORMATS = ("mcap", "rosbag1", "rosbag2")
 ASSISTANCE_METHODS = ("rbii1", "rbii2", "amnesic", "memory")
 _DIST_KINDS = {"uniform": 2, "normal": 2, "lognormal": 2, "fixed": 1}
+# Sane bounds on the counts a design (or --subjects) may ask for, checked before anything runs: a
+# typo such as ``training_repetitions = 1000000000`` is refused instead of simulating for years.
+MAX_SUBJECTS = 10_000
+MAX_REPETITIONS = 1_000
 
 
 # ---------------------------------------------------------------------------------------------
@@ -101,8 +106,9 @@ def _check_pose(pose: Any, where: str) -> None:
     for key in ("position", "rpy_deg"):
         v = pose.get(key)
         _require(
-            isinstance(v, list) and len(v) == 3 and all(isinstance(a, (int, float)) for a in v),
-            f"{where}.{key}: expected 3 numbers",
+            isinstance(v, list) and len(v) == 3
+            and all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in v),
+            f"{where}.{key}: expected 3 finite numbers, got {v!r}",
         )
 
 
@@ -128,11 +134,13 @@ def validate_design(design: Mapping[str, Any]) -> None:
         _require(g.get("group") in GROUPS, f"groups[{i}].group: expected one of {', '.join(GROUPS)}")
         _require(g.get("interface") in ("joystick3", "joystick2", "snp", "headarray"),
                  f"groups[{i}].interface: expected joystick3, joystick2, snp or headarray")
-        _require(isinstance(g.get("n"), int) and g["n"] >= 0, f"groups[{i}].n: expected an integer >= 0")
+        _require(isinstance(g.get("n"), int) and not isinstance(g.get("n"), bool) and 0 <= g["n"] <= MAX_SUBJECTS,
+                 f"groups[{i}].n: expected an integer in [0, {MAX_SUBJECTS}], got {g.get('n')!r}")
         key = f"traits.{g['group']}.{g['interface']}"
         dists = design.get("traits", {}).get(g["group"], {}).get(g["interface"])
         _require(isinstance(dists, Mapping), f"{key}: missing trait distributions for this group")
     _require(sum(g["n"] for g in groups) > 0, "groups: no subjects")
+    _require(sum(g["n"] for g in groups) <= MAX_SUBJECTS, f"groups: more than {MAX_SUBJECTS} subjects in all")
     for group, by_iface in design.get("traits", {}).items():
         for iface, dists in by_iface.items():
             for name, spec in dists.items():
@@ -141,16 +149,18 @@ def validate_design(design: Mapping[str, Any]) -> None:
                 _require(isinstance(spec, list) and spec and spec[0] in _DIST_KINDS,
                          f"{where}: expected [kind, ...] with kind one of {', '.join(_DIST_KINDS)}")
                 _require(len(spec) == 1 + _DIST_KINDS[spec[0]] and all(
-                    isinstance(a, (int, float)) and not isinstance(a, bool) for a in spec[1:]),
-                    f"{where}: {spec[0]} takes {_DIST_KINDS[spec[0]]} number(s)")
+                    isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in spec[1:]),
+                    f"{where}: {spec[0]} takes {_DIST_KINDS[spec[0]]} finite number(s)")
                 if spec[0] == "uniform":
                     _require(spec[1] <= spec[2], f"{where}: uniform low > high")
     proto = design.get("protocol", {})
     tasks = design.get("tasks", {})
     for name in [proto.get("training_task"), *proto.get("tasks", [])]:
         _require(name in tasks, f"protocol: task {name!r} is not defined under [tasks]")
-    _require(isinstance(proto.get("training_repetitions"), int) and proto["training_repetitions"] >= 1,
-             "protocol.training_repetitions: expected an integer >= 1")
+    _require(isinstance(proto.get("training_repetitions"), int)
+             and 1 <= proto["training_repetitions"] <= MAX_REPETITIONS,
+             f"protocol.training_repetitions: expected an integer in [1, {MAX_REPETITIONS}], "
+             f"got {proto.get('training_repetitions')!r}")
     assistance = proto.get("assistance", [])
     _require(isinstance(assistance, list) and assistance, "protocol.assistance: expected a list")
     for a in assistance:
@@ -159,8 +169,10 @@ def validate_design(design: Mapping[str, Any]) -> None:
     ca = proto.get("change_at", [])
     _require(isinstance(ca, list) and len(ca) == 2 and 0 < ca[0] <= ca[1] < 1,
              "protocol.change_at: expected [low, high] with 0 < low <= high < 1")
-    _require(isinstance(proto.get("change_of_intent_trials"), int) and proto["change_of_intent_trials"] >= 0,
-             "protocol.change_of_intent_trials: expected an integer >= 0")
+    _require(isinstance(proto.get("change_of_intent_trials"), int)
+             and 0 <= proto["change_of_intent_trials"] <= MAX_REPETITIONS,
+             f"protocol.change_of_intent_trials: expected an integer in [0, {MAX_REPETITIONS}], "
+             f"got {proto.get('change_of_intent_trials')!r}")
     for name, task in tasks.items():
         _check_pose(task.get("start"), f"tasks.{name}.start")
         goals = task.get("goals", [])
@@ -175,14 +187,15 @@ def validate_design(design: Mapping[str, Any]) -> None:
     except SimulationError as exc:
         raise ConfigError(exc.message) from None
     lik = design.get("likert", {})
-    _require(isinstance(lik.get("scale"), int) and lik["scale"] >= 2, "likert.scale: expected an integer >= 2")
+    _require(isinstance(lik.get("scale"), int) and 2 <= lik["scale"] <= 100,
+             "likert.scale: expected an integer in [2, 100]")
     for j, qn in enumerate(lik.get("questions", [])):
         _require(isinstance(qn.get("id"), str) and isinstance(qn.get("text"), str),
                  f"likert.questions[{j}]: expected id and text")
     hi = design.get("human_inference", {})
     if hi.get("enabled", False):
-        _require(isinstance(hi.get("observers"), int) and hi["observers"] >= 1,
-                 "human_inference.observers: expected an integer >= 1")
+        _require(isinstance(hi.get("observers"), int) and 1 <= hi["observers"] <= MAX_SUBJECTS,
+                 f"human_inference.observers: expected an integer in [1, {MAX_SUBJECTS}]")
         fr = hi.get("fractions", [])
         _require(isinstance(fr, list) and fr and all(0 < f <= 1 for f in fr),
                  "human_inference.fractions: expected numbers in (0, 1]")
@@ -244,8 +257,8 @@ def allocate_subjects(design: Mapping[str, Any], n_subjects: int | None = None) 
     groups = design["groups"]
     counts = [int(g["n"]) for g in groups]
     if n_subjects is not None:
-        if n_subjects < 1:
-            raise ConfigError(f"--subjects must be >= 1, got {n_subjects}")
+        if not 1 <= n_subjects <= MAX_SUBJECTS:
+            raise ConfigError(f"--subjects must be in [1, {MAX_SUBJECTS}], got {n_subjects}")
         total = sum(counts)
         quota = [c * n_subjects / total for c in counts]
         alloc = [int(math.floor(q)) for q in quota]
@@ -379,7 +392,7 @@ def _spec(study: str, traits: SubjectTraits, task: str, n: int, stage: str, assi
         initial_goal=names[g],
     )
     return TrialSpec(info=info, trial_id=tid, start=start, goals=goals, goal_names=names, goal=g,
-                     change_to=to, change_at=at, source=f"logs/{tid}{ext}")
+                     change_to=to, change_at=at, source=f"logs/{safe_component(tid)}{ext}")
 
 
 class OnlineAssistant:
@@ -738,7 +751,7 @@ def simulate_study(
     """
     import pandas as pd
 
-    from sa_cli.outputs import check_writable, write_manifest, write_table, write_text
+    from sa_cli.outputs import check_writable, run_directory, write_manifest, write_table, write_text
 
     if fmt not in FORMATS:
         raise ConfigError(f"unknown format {fmt!r} (use {', '.join(FORMATS)})")
@@ -750,34 +763,38 @@ def simulate_study(
     else:
         eff = load_design(design)
     out = Path(out)
-    for name in ("study.toml", "subjects.csv", "likert.csv"):
-        check_writable(out / name, force)
-    logs = out / "logs"
-    if logs.is_dir() and any(logs.iterdir()) and not force:
-        check_writable(logs, force)
+    check_writable(out, force)
     slots = allocate_subjects(eff, n_subjects)
     seeds = np.random.SeedSequence(seed).spawn(len(slots))
     ex = resolve(default_workers() if workers is None else workers, executor)
-    jobs = [(eff, s, seeds[s.index], fmt, storage, str(out), force, seed) for s in slots]
-    logs.mkdir(parents=True, exist_ok=True)
     import multiprocessing as mp
 
-    # slots are numbered in order, so results in job order are results by subject index
-    done: list[SubjectResult] = map_ordered(_subject_job, jobs, ex, on_done=on_progress,
-                                            mp_context=mp.get_context("spawn"))
-    subjects = pd.DataFrame([{**r.traits.as_row(), "beta": r.beta, "beta_fitted": r.beta_fitted} for r in done])
-    likert = pd.DataFrame([row for r in done for row in r.likert],
-                          columns=["subject", "group", "interface", "task", "trial", "stage", "assistance",
-                                   "question", "answer", "trial_id"])
-    files = [f for r in done for f in r.files]
-    effective = dict(eff)
-    effective["study"] = {**eff["study"], "seed": seed, "n_subjects": len(slots), "format": fmt}
-    write_text(out / "study.toml", "# Effective study design written by `sa simulate study`\n"
-               + dump_toml(effective), force=force)
-    write_table(subjects, out / "subjects.csv", force=force)
-    write_table(likert, out / "likert.csv", force=force)
-    design_file = [] if design is None or isinstance(design, Mapping) or str(design) in BUILTIN_DESIGNS else [design]
-    write_manifest(out, design_file, {"design": effective}, seed, extra={"files": len(files)})
+    # The study is built in a hidden sibling and renamed onto `out` when complete: an interrupted or
+    # failed run leaves no half study that `sa infer replay` could take for a whole one.
+    with run_directory(out, force) as tmp:
+        jobs = [(eff, s, seeds[s.index], fmt, storage, str(tmp), True, seed) for s in slots]
+        (tmp / "logs").mkdir(parents=True, exist_ok=True)
+        # slots are numbered in order, so results in job order are results by subject index
+        done: list[SubjectResult] = map_ordered(_subject_job, jobs, ex, on_done=on_progress,
+                                                mp_context=mp.get_context("spawn"))
+        files = [f for r in done for f in r.files]
+        repeated = sorted({f for f in files if files.count(f) > 1})
+        if repeated:
+            raise SimulationError(f"two trials would write one recording ({', '.join(repeated[:3])}): make the "
+                                  "subject, task and goal names unique")
+        subjects = pd.DataFrame([{**r.traits.as_row(), "beta": r.beta, "beta_fitted": r.beta_fitted} for r in done])
+        likert = pd.DataFrame([row for r in done for row in r.likert],
+                              columns=["subject", "group", "interface", "task", "trial", "stage", "assistance",
+                                       "question", "answer", "trial_id"])
+        effective = dict(eff)
+        effective["study"] = {**eff["study"], "seed": seed, "n_subjects": len(slots), "format": fmt}
+        write_text(tmp / "study.toml", "# Effective study design written by `sa simulate study`\n"
+                   + dump_toml(effective), force=True)
+        write_table(subjects, tmp / "subjects.csv", force=True)
+        write_table(likert, tmp / "likert.csv", force=True)
+        design_file = [] if design is None or isinstance(design, Mapping) or str(design) in BUILTIN_DESIGNS \
+            else [design]
+        write_manifest(tmp, design_file, {"design": effective}, seed, extra={"files": len(files)})
     return StudyResult(out, len(slots), sum(r.n_trials for r in done), files, subjects, likert)
 
 
