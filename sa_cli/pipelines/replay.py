@@ -348,13 +348,13 @@ def replay(
         elif tr.n_goals == 0:
             failures.append((tr.source, f"trial {tr.trial_id}: no goals (give --goals FILE)"))
         else:
-    warnings = [f"{p}: study folder without manifest.json (interrupted `sa simulate study`?): it may hold only "
-                "part of the study" for p in incomplete_studies(paths)] + list(warnings)
             usable.append(tr)
     if not usable:
         detail = "; ".join(f"{p}: {m}" for p, m in failures[:3])
         raise SchemaError(f"no trial could be replayed ({len(failures)} failure(s)){': ' + detail if detail else ''}")
     betas, warnings = betas_for(usable, beta_table, cfg.rbii.beta)
+    warnings = [f"{p}: study folder without manifest.json (interrupted `sa simulate study`?): it may hold only "
+                "part of the study" for p in incomplete_studies(paths)] + list(warnings)
     confusion = None
     if "argall-bayes" in methods:
         from sa_cli.algorithms.inference.peers import confusion_table
@@ -379,12 +379,12 @@ def write_run(
     cfg: InferenceConfig,
     methods: Sequence[str] | None,
     betas: np.ndarray,
-    force: bool = False,
     inputs: Sequence[str | Path],
     on_progress: Callable[[int], object] | None = None,
     seed: int | None = None,
     extra: dict[str, Any] | None = None,
     confusion: np.ndarray | None = None,
+    force: bool = False,
 ) -> dict[str, dict[str, Any]]:
     """Replay `trials` and write the run directory of DESIGN §8 (trials, beliefs, predictions, summary,
     manifest; metrics/human_inference when observers' predictions were recorded). Used by

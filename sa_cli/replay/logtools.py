@@ -444,7 +444,8 @@ def export(
     files = expand_paths(list(paths))
     if not files:
         raise ConfigError("no recordings given (files or folders holding .mcap/.bag/ROS2 bags)")
-    load_topic_map(topic_map)  # fail early on a bad map
+    if topic_map != "auto":
+        load_topic_map(topic_map)  # fail early on a bad map (auto: resolved per recording)
     notes: list[str] = []
     trials, failures = load_many(
         files,
