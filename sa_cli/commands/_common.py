@@ -82,6 +82,11 @@ ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outp
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors and the result.")]
 VerboseOpt = Annotated[bool, typer.Option("--verbose", "-v", help="Print more detail.")]
+MapOpt = Annotated[
+    str,
+    typer.Option("--map", help="Topic map: auto (the built-in map that fits each recording's topics), sa, kinova "
+                               "or a TOML file (docs/log-format.md)."),
+]
 ConfigOpt = Annotated[
     Path | None, typer.Option("--config", help="TOML config file (see docs/ for every option).")
 ]

@@ -12,6 +12,7 @@ from sa_cli.commands._common import (
     ExecutorOpt,
     ForceOpt,
     JsonOpt,
+    MapOpt,
     QuietOpt,
     SchedulerOpt,
     SetOpt,
@@ -46,7 +47,13 @@ def fit_beta(
     scheduler: SchedulerOpt = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
-    topic_map: Annotated[str, typer.Option("--map", help="Topic map name or TOML file (foreign recordings).")] = "sa",
+    topic_map: MapOpt = "auto",
+    goals: Annotated[Path | None, typer.Option("--goals", help="Goals TOML ([[goal]] name, position, orientation).")]
+    = None,
+    true_goal: Annotated[
+        str, typer.Option("--true-goal", help="recorded (default) or final: unlabelled steps get the goal "
+                          "nearest the trial's end (foreign recordings).")
+    ] = "recorded",
     strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero if any recording fails.")] = False,
     cache: Annotated[Path | None, typer.Option("--cache", help="Decode cache directory.")] = None,
     force: ForceOpt = False,
@@ -66,7 +73,7 @@ def fit_beta(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from sa_cli.config import replace
-    from sa_cli.pipelines.fit_beta import load_configs, run_fit_beta
+    from sa_cli.pipelines.fit_beta import compare_test_record, load_configs, run_fit_beta
 
     set_verbosity(quiet, verbose)
     ex = executor_option(executor_kind, workers, scheduler)
@@ -89,7 +96,8 @@ def fit_beta(
     with bar:
         result = run_fit_beta(
             logs, out, cfg=cfg, rcfg=rcfg, subjects=subject, compare=compare, workers=workers, executor=ex,
-            topic_map=topic_map, strict=False, force=force, config_path=config, cache_dir=cache,
+            topic_map=topic_map, goals_path=goals, true_goal=true_goal, strict=False, force=force,
+            config_path=config, cache_dir=cache,
             on_read=on_read, on_progress=on_fit,
         )
     for path, msg in result.failures:
@@ -107,12 +115,12 @@ def fit_beta(
                 f"{clean(row.subject, newlines=False):<12} {row.beta:>9.4g} {ci:>21} {row.logloss:>9.4f} "
                 f"{row.n_trials:>6}  {'yes' if row.at_bound else ''}"
             )
-        if result.test is not None:
-            t = result.test
+        rec = compare_test_record(result.compare)
+        if rec is not None:
             echo(
-                f"own β* vs ¬β* on held-out trials: {t.n_own_better}/{t.n} subjects better with own β*; "
-                f"mean Δlog-loss {t.mean_diff:+.4f}; paired t = {t.t:.3g} (p = {t.t_p:.3g}), "
-                f"Wilcoxon W = {t.w:.3g} (p = {t.w_p:.3g}) [one-sided]"
+                f"own β* vs ¬β* on held-out trials: {rec['n_own_better']}/{rec['n']} subjects better with own β*; "
+                f"log-loss {rec['mean_own']:.4f} vs {rec['mean_other']:.4f}; {rec['test']}: "
+                f"t({rec['df']:.0f}) = {rec['t']:.3g}, p = {rec['p']:.3g}"
             )
     if strict and result.failures:
         from sa_cli.pipelines.fit_beta import FitBetaFailed

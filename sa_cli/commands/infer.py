@@ -11,6 +11,7 @@ from sa_cli.commands._common import (
     ConfigOpt,
     ForceOpt,
     JsonOpt,
+    MapOpt,
     QuietOpt,
     SetOpt,
     VerboseOpt,
@@ -47,7 +48,7 @@ def replay_cmd(
     ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
-    topic_map: Annotated[str, typer.Option("--map", help="Topic map name or TOML file (foreign recordings).")] = "sa",
+    topic_map: MapOpt = "auto",
     goals: Annotated[Path | None, typer.Option("--goals", help="Goals TOML ([[goal]] name, position, orientation).")]
     = None,
     rate: Annotated[float | None, typer.Option("--rate", help="Analysis rate in Hz (default 10).")] = None,

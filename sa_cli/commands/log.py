@@ -11,6 +11,7 @@ from sa_cli.commands._common import (
     ExecutorOpt,
     ForceOpt,
     JsonOpt,
+    MapOpt,
     QuietOpt,
     SchedulerOpt,
     VerboseOpt,
@@ -34,7 +35,6 @@ app = typer.Typer(
 
 CacheOpt = Annotated[Path | None, typer.Option("--cache", help="Decode cache directory (default ~/.cache/sa).")]
 NoCacheOpt = Annotated[bool, typer.Option("--no-cache", help="Do not read or write the decode cache.")]
-MapOpt = Annotated[str | None, typer.Option("--map", help="Topic map: sa, kinova or a TOML file (default: auto).")]
 
 
 def _fmt_rate(r: float | None) -> str:
@@ -44,7 +44,7 @@ def _fmt_rate(r: float | None) -> str:
 @app.command("info")
 def info_cmd(
     logs: Annotated[list[Path], typer.Argument(help="Recordings (MCAP, ROS1 .bag, ROS2 bag dirs) or directories.")],
-    topic_map: MapOpt = None,
+    topic_map: MapOpt = "auto",
     cache: CacheOpt = None,
     no_cache: NoCacheOpt = False,
     strict: Annotated[bool, typer.Option("--strict", help="Exit 2 if any recording cannot be read.")] = False,
@@ -64,7 +64,7 @@ def info_cmd(
     results, failures = [], []
     for path in expand_paths(logs):
         try:
-            results.append(recording_info(path, topic_map, cache, not no_cache))
+            results.append(recording_info(path, None if topic_map == "auto" else topic_map, cache, not no_cache))
         except SaError as exc:
             failures.append({"path": str(path), "error": exc.message})
     if json_:
@@ -180,7 +180,7 @@ def convert_cmd(
 def export_cmd(
     logs: Annotated[list[Path], typer.Argument(help="Recordings or directories of recordings.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Steps table: FILE.parquet or FILE.csv.")],
-    topic_map: Annotated[str, typer.Option("--map", help="Topic map: sa, kinova or a TOML file.")] = "sa",
+    topic_map: MapOpt = "auto",
     rate: Annotated[float, typer.Option("--rate", help="Analysis rate in Hz (0 = native sample times).")] = 10.0,
     goals: Annotated[
         Path | None, typer.Option("--goals", help="Goals TOML ([[goal]] name, position, orientation).")

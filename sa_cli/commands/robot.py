@@ -11,6 +11,7 @@ from sa_cli.commands._common import (
     ConfigOpt,
     ForceOpt,
     JsonOpt,
+    MapOpt,
     QuietOpt,
     SetOpt,
     VerboseOpt,
@@ -38,7 +39,7 @@ def _fmt(value: object, spec: str = ".4f") -> str:
 @app.command("replay")
 def replay_cmd(
     log: Annotated[Path, typer.Argument(help="A recording (MCAP, ROS1 .bag, ROS2 bag directory).")],
-    topic_map: Annotated[str, typer.Option("--map", help="Topic map name (sa, kinova) or TOML file.")] = "sa",
+    topic_map: MapOpt = "auto",
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default robot_<name>).")] = None,
     frames: Annotated[Path | None, typer.Option("--frames", help="Write PNG frames (tiny renderer) here.")] = None,
     every: Annotated[int, typer.Option("--every", min=1, help="Render every N-th step.")] = 10,
@@ -144,7 +145,7 @@ def counterfactual_cmd(
     method: Annotated[str, typer.Option("--method", help="Arbitration method (rbii2, rbii1, memory, amnesic).")]
     = "rbii2",
     betas: Annotated[Path | None, typer.Option("--betas", help="betas.csv of `sa fit-beta` (per-subject β).")] = None,
-    topic_map: Annotated[str, typer.Option("--map", help="Topic map name or TOML file.")] = "sa",
+    topic_map: MapOpt = "auto",
     stage: Annotated[str | None, typer.Option("--stage", help="Only trials of this stage (e.g. teleop).")] = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory.")] = None,
     strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero if any recording fails.")] = False,

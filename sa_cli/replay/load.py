@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sa_cli.errors import SaError
+from sa_cli.errors import SaError, SchemaError
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.replay.cache import cached_decode
 from sa_cli.replay.reader import expand_paths
@@ -16,12 +17,76 @@ from sa_cli.replay.topics import TopicMap, build_trials, load_topic_map
 from sa_cli.replay.trial import Trial
 
 SKIP_TOPICS = {"/sa/cloud"}  # point clouds are read by perception through read_messages
+AUTO = "auto"
+
+
+def recording_topics(path: str | Path) -> list[str]:
+    """The topic names of a recording, from its index or metadata where it has one (no message is read).
+
+    Raises:
+        LogFormatError: unreadable recording.
+    """
+    path = Path(path)
+    stat = path.stat() if path.exists() else None
+    return list(_recording_topics(str(path), stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0))
+
+
+@functools.lru_cache(maxsize=256)
+def _recording_topics(path_str: str, _mtime_ns: int, _size: int) -> tuple[str, ...]:
+    from sa_cli.replay.reader import detect_format, open_recording
+
+    path = Path(path_str)
+    fmt = detect_format(path)
+    try:
+        if fmt == "rosbag1":
+            from rosbags.rosbag1 import Reader
+
+            with Reader(path) as reader:
+                return tuple(dict.fromkeys(c.topic for c in reader.connections))
+        if fmt == "rosbag2":
+            from sa_cli.replay.rosbag_io import _ros2_metadata
+
+            names = tuple(_ros2_metadata(path if path.is_dir() else path.parent)["topics"])
+            if names:
+                return names
+        if fmt == "mcap":
+            from mcap.reader import make_reader
+
+            with open(path, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+            if summary is not None and summary.channels:
+                return tuple(dict.fromkeys(c.topic for c in summary.channels.values()))
+    except Exception:  # noqa: BLE001 - a damaged index: the full read below names the problem or recovers
+        pass
+    return tuple(dict.fromkeys(rt.topic for rt in open_recording(path)[1]))
+
+
+def resolve_map(path: str | Path, topic_map: str | Path | TopicMap = AUTO) -> str | Path | TopicMap:
+    """`topic_map`, or for ``auto`` the built-in map that fits the recording's topics (``sa``, ``kinova``).
+
+    Raises:
+        SchemaError: ``auto`` and no built-in map fits (the message lists the recording's topics).
+        LogFormatError: ``auto`` and the recording cannot be read.
+    """
+    if not (isinstance(topic_map, str) and topic_map == AUTO):
+        return topic_map
+    from sa_cli.replay.logtools import auto_map
+
+    names = recording_topics(path)
+    name = auto_map(names)
+    if name is None:
+        shown = ", ".join(names[:8]) + (f", ... ({len(names)} topics)" if len(names) > 8 else "")
+        raise SchemaError(
+            f"no built-in topic map fits its topics ({shown or 'none'}); give --map sa|kinova|FILE.toml "
+            "(docs/log-format.md)", path,
+        )
+    return name
 
 
 def load_trials(
     path: str | Path,
     *,
-    topic_map: str | Path | TopicMap = "sa",
+    topic_map: str | Path | TopicMap = AUTO,
     rate: float | None = 10.0,
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
@@ -33,7 +98,8 @@ def load_trials(
 
     Args:
         path: MCAP file, ROS1 bag or ROS2 bag directory.
-        topic_map: built-in map name (``sa``, ``kinova``) or TOML file.
+        topic_map: built-in map name (``sa``, ``kinova``), TOML file, or ``auto`` (the built-in map that fits
+            the recording's topics, `resolve_map`).
         rate: analysis rate in Hz; None or 0 keeps the pose stream's own sample times.
         cache_dir: decode-cache root (default ``$SA_CACHE_DIR`` or ``~/.cache/sa``).
         use_cache: read/write the decode cache.
@@ -51,7 +117,7 @@ def load_trials(
     """
     cfg = ReplayConfig(rate=float(rate or 0.0), command_timeout=command_timeout, time_source=time_source)
     cfg.validate()
-    tm = load_topic_map(topic_map).with_goals(goals)
+    tm = load_topic_map(resolve_map(path, topic_map)).with_goals(goals)
     rec = cached_decode(
         path, _topics_for(tm, path), tm.digest, cache_dir, use_cache, skip=SKIP_TOPICS, select=tm.topics_needed
     )
