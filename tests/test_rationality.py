@@ -14,6 +14,7 @@ from sa_cli.algorithms.rationality import (
     FitError,
     RationalityConfig,
     RowEvaluator,
+    _mean_loss,
     _parabolic_argmin,
     fit_beta,
     fit_betas,
@@ -145,7 +146,7 @@ def test_grid_minimum_matches_loop_over_candidates() -> None:
     for beta in rcfg.grid():
         res = run_method("rbii2", batch, ONE_STEP, params={"beta": np.full(2, beta)})
         s, c = step_losses(res.probs_or_scores, batch.true_goal)
-        expect.append(s.sum() / c.sum())
+        expect.append((s / c).mean())  # eq. 6.9: per-trajectory mean, then the mean over trajectories
     np.testing.assert_allclose(fit.curve, expect, rtol=1e-12)
     assert fit.beta == rcfg.grid()[int(np.argmin(expect))]
     assert np.isnan(fit.ci_low) and np.isnan(fit.ci_high)
@@ -304,14 +305,27 @@ def test_fast_path_falls_back_to_the_log_space_engine_on_underflow() -> None:
 
 def test_fit_kappa_of_rbii1_by_name_matches_engine_runs() -> None:
     rng = np.random.default_rng(5)
-    trials = [_random_trial(rng, 40, 3, f"k{i}") for i in range(3)]
+    # Trials of different lengths (32, 20 and 48 steps of known goal): the two averages differ.
+    trials = [_random_trial(rng, n, 3, f"k{i}") for i, n in enumerate((40, 25, 60))]
     grid = np.geomspace(0.05, 2.0, 7)
-    rcfg = RationalityConfig(refine=False, bootstrap=0)
-    fit = fit_scalar({"s": trials}, "rbii1", "kappa", grid, InferenceConfig(), rcfg=rcfg)["s"]
     batch = TrialBatch.from_trials(trials)
-    expect = []
+    per_trial, pooled = [], []
     for kappa in grid:
         res = run_method("rbii1", batch, InferenceConfig(), params={"kappa": np.full(3, kappa)})
         s, c = step_losses(res.probs_or_scores, batch.true_goal)
-        expect.append(s.sum() / c.sum())
-    np.testing.assert_allclose(fit.curve, expect, rtol=1e-12)
+        assert c.tolist() == [32, 20, 48]
+        per_trial.append((s / c).mean())
+        pooled.append(s.sum() / c.sum())
+    for average, expect in (("trials", per_trial), ("steps", pooled)):
+        rcfg = RationalityConfig(refine=False, bootstrap=0, average=average)
+        fit = fit_scalar({"s": trials}, "rbii1", "kappa", grid, InferenceConfig(), rcfg=rcfg)["s"]
+        np.testing.assert_allclose(fit.curve, expect, rtol=1e-12)
+    assert RationalityConfig().average == "trials"
+    assert not np.allclose(per_trial, pooled)
+
+
+def test_mean_loss_per_trajectory_then_over_trajectories_by_hand() -> None:
+    # Two trajectories: summed losses 2 over 4 steps and 1 over 1 step.
+    sums, counts = np.array([2.0, 1.0]), np.array([4, 1])
+    assert _mean_loss(sums, counts, "trials") == pytest.approx((2 / 4 + 1 / 1) / 2)  # eq. 6.9: 0.75
+    assert _mean_loss(sums, counts, "steps") == pytest.approx(3 / 5)  # pooled: 0.6

@@ -2,17 +2,21 @@
 
 The rationality index β of RBII-2 is fitted per subject as
 
-    β* = argmin_β L(β),   L(β) = mean over the subject's training steps k with a known true goal of
-                                 −log clip(b_k(g_true,k; β), 1e-15, 1)                   (eq. 6.8–6.9)
+    β* = argmin_β L(β),   L(β) = (1/M) Σ_trajectories (1/N_j) Σ_k −log clip(b_k(g_true,k; β), 1e-15, 1)
+                                                                                          (eq. 6.8–6.9)
 
-where b_k is the RBII-2 belief after step k. The same machinery (`fit_scalar`) fits any scalar
+where b_k is the RBII-2 belief after step k: eq. 6.9 averages the log-loss over each of the subject's M
+training trajectories (its N_j steps with a known true goal) and then over the trajectories
+(`RationalityConfig.average = "trials"`, the default); ``"steps"`` pools every step of every trial
+instead (a choice: longer trials weigh more). The same machinery (`fit_scalar`) fits any scalar
 parameter of any probabilistic method by name (β, κ, Δ):
 
 1. **Grid**: the parameter's log-spaced grid (for β: [1e-2, 1e2], `RationalityConfig.grid_points`
-   points). Every (candidate, trial) pair of every subject becomes one row of a single batch, so the
-   whole grid of every subject is evaluated by one lock-step pass of the batched engine (chunked to
-   `max_batch` rows to bound memory). For RBII that is the engine's own recursion
-   (`inference.rbii.rbii_filter`) in its log-loss mode (`Rbii.losses`): no formula is repeated here.
+   points; a choice of ours — the source names no search range). Every (candidate, trial) pair of
+   every subject becomes one row of a single batch, so the whole grid of every subject is evaluated by
+   one lock-step pass of the batched engine (chunked to `max_batch` rows to bound memory). For RBII that
+   is the engine's own recursion (`inference.rbii.rbii_filter`) in its log-loss mode (`Rbii.losses`): no
+   formula is repeated here.
 2. **Refinement**: `scipy.optimize.minimize_scalar(method="bounded")` on ln(value) over the two grid
    cells around the grid minimum. The refinements of all subjects run in lock-step: each round takes
    the point every still-running optimizer asks for and evaluates them all in one batched pass.
@@ -64,13 +68,15 @@ class RationalityConfig:
     """Options of the per-subject fit (TOML table ``[fit_beta]``; documented in docs/personalization.md).
 
     Attributes:
-        grid_min / grid_max: ends of the log-spaced β grid (dissertation: [1e-2, 1e2]).
+        grid_min / grid_max: ends of the log-spaced β grid ([1e-2, 1e2]; choice: the source gives no
+            search range — four decades around β = 1 hold every β* of the simulated studies).
         grid_points: number of grid points (41: ten per decade).
         refine: run the bounded scalar refinement after the grid.
         xatol: absolute tolerance of the refinement, in ln β.
         bound_tol: β* is flagged `at_bound` when |ln β* − ln bound| ≤ this.
-        average: ``"steps"`` pools every valid step of every trial (default), ``"trials"`` averages the
-            per-trial mean log-losses (each trial weighs the same).
+        average: ``"trials"`` (default, eq. 6.9): the mean over trials of each trial's mean log-loss
+            (each trajectory weighs the same); ``"steps"`` pools every valid step of every trial (a
+            choice: long trials weigh more).
         bootstrap: number of bootstrap replicates over trials (0: no interval).
         ci: coverage of the bootstrap interval.
         seed: seed of the bootstrap (child seeds per subject from a stable hash of its id).
@@ -80,8 +86,9 @@ class RationalityConfig:
             teleoperation, as the dissertation evaluates β* vs ¬β*; under shared autonomy the arm's
             motion is partly the robot's, so the user's commands answer the assistance as well as the
             goal). An empty tuple holds out every stage other than ``stage``.
-        reference: ¬β* of ``--compare``: ``"mean"`` of the other subjects' β* (dissertation),
-            ``"geometric_mean"`` or ``"median"``.
+        reference: ¬β* of ``--compare``, a summary of the other subjects' β* (choice: the source
+            compares with "the other subjects' β*" without saying how they are combined): ``"mean"``
+            (default), ``"geometric_mean"`` or ``"median"``.
     """
 
     grid_min: float = 1e-2
@@ -90,7 +97,7 @@ class RationalityConfig:
     refine: bool = True
     xatol: float = 1e-3
     bound_tol: float = 1e-2
-    average: Literal["steps", "trials"] = "steps"
+    average: Literal["steps", "trials"] = "trials"
     bootstrap: int = 1000
     ci: float = 0.95
     seed: int = 0
@@ -172,7 +179,7 @@ class BetaFit:
 
     Attributes:
         beta: β* (NaN when no usable trial).
-        logloss: mean log-loss at β* over the training steps.
+        logloss: mean log-loss at β* over the training trials (as `RationalityConfig.average` averages).
         grid / curve: the β grid and the mean log-loss at each candidate.
         n_trials / n_steps: contributing trials and their steps with a known true goal.
         n_trials_without_input: trials with no user input (counted, contributing nothing).
