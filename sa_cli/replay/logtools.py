@@ -29,11 +29,13 @@ FORMATS = ("mcap", "rosbag1", "rosbag2")
 
 
 def auto_map(topics: Sequence[str]) -> str | None:
-    """The built-in map that fits a recording's topics: ``sa``, ``kinova`` or None."""
+    """The built-in map that fits a recording's topics: ``sa``, ``kinova``, ``harmonic`` or None."""
     if "/sa/ee_pose" in topics:
         return "sa"
     if any(re.fullmatch(r"/[^/]+_driver/out/tool_pose", t) for t in topics):
         return "kinova"
+    if "/robot_position" in topics and "/morsel" in topics:
+        return "harmonic"
     return None
 
 

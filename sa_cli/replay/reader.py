@@ -82,7 +82,7 @@ class Recording:
 
 
 def detect_format(path: Path) -> str:
-    """``mcap``, ``rosbag1`` or ``rosbag2`` for a path.
+    """``mcap``, ``rosbag1``, ``rosbag2`` or ``harmonic`` (a HARMONIC run folder) for a path.
 
     Raises:
         LogFormatError: missing, or not a recognised recording.
@@ -92,6 +92,12 @@ def detect_format(path: Path) -> str:
     if path.is_dir():
         if (path / "metadata.yaml").exists():
             return "rosbag2"
+        from sa_cli.replay import harmonic
+
+        if harmonic.is_run_dir(path):
+            if not harmonic.is_valid_run(path):
+                raise LogFormatError(harmonic.INVALID_RUN.removesuffix(": skipped"), path)
+            return harmonic.FORMAT
         raise LogFormatError("directory is not a ROS2 bag (no metadata.yaml)", path)
     if path.stat().st_size == 0:
         raise LogFormatError("empty file (not a recording)", path)
@@ -121,7 +127,11 @@ def open_recording(path: str | Path, topics: set[str] | None = None) -> tuple[st
     """
     path = Path(path)
     fmt = detect_format(path)
-    if fmt == "mcap":
+    if fmt == "harmonic":
+        from sa_cli.replay.harmonic import open_run
+
+        raws, problems = open_run(path, topics)
+    elif fmt == "mcap":
         raws, problems = read_mcap(path, topics)
     elif fmt == "rosbag1":
         from sa_cli.replay.rosbag_io import read_rosbag1
@@ -281,6 +291,10 @@ def decode_recording(
         LogFormatError: the container cannot be read.
     """
     path = Path(path)
+    if path.is_dir() and detect_format(path) == "harmonic":
+        from sa_cli.replay.harmonic import decode_run
+
+        return decode_run(path, topics, skip, select)
     fmt, raws, problems = open_recording(path, topics)
     if select is not None:
         chosen = select([rt.topic for rt in raws])
@@ -397,7 +411,14 @@ def expand_paths(paths: list[str | Path] | tuple[str | Path, ...] | str | Path) 
         paths = [paths]
     out: list[Path] = []
     for p in map(Path, paths):
-        if p.is_dir() and not (p / "metadata.yaml").exists():
+        from sa_cli.replay import harmonic
+
+        if p.is_dir() and not (p / "metadata.yaml").exists() and harmonic.contains_runs(p):
+            runs, skipped = harmonic.find_runs(p)  # HARMONIC run folders (docs/harmonic.md)
+            for run, why in skipped:
+                warnings.warn(f"{run}: {why}", harmonic.InvalidRunWarning, stacklevel=2)
+            out.extend(runs)
+        elif p.is_dir() and not (p / "metadata.yaml").exists():
             found = []
             for q in sorted(p.rglob("*")):
                 if any(part.startswith(".") for part in q.relative_to(p).parts):  # atomic-write temps, hidden

@@ -338,6 +338,10 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: rs.ReplayConfig) -> l
     Raises:
         SchemaError: a required topic is missing (named), or the data are inconsistent.
     """
+    if rec.fmt == "harmonic":  # CSV run folders: their own assembly (sa_cli/replay/harmonic.py)
+        from sa_cli.replay.harmonic import build_trials as build_harmonic
+
+        return build_harmonic(rec, topic_map, cfg)
     sig = topic_map.resolve([i.topic for i in rec.infos])
     present = {i.topic for i in rec.infos}
     src = str(rec.path)

@@ -118,6 +118,7 @@ class Trial:
     goal_changes: tuple[GoalChange, ...] = ()
     human_predictions: tuple[HumanPrediction, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
+    success: bool | None = None  # the recording's own task-success flag (HARMONIC goal_success), if any
 
     @classmethod
     def create(cls, **kwargs: Any) -> Trial:

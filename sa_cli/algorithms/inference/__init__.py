@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sa_cli.algorithms.inference import amnesic, memory, peers, rbii  # noqa: F401  (register the methods)
+from sa_cli.algorithms.inference import amnesic, logged, memory, peers, rbii  # noqa: F401  (register the methods)
 from sa_cli.algorithms.inference.base import (
     METHODS,
     Method,

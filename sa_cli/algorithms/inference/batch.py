@@ -28,6 +28,8 @@ class TrialBatch:
         goals: (B, G, 7); goal_mask: (B, G) bool, False for padding goals.
         true_goal: (B, T) int, -1 where unknown or padding.
         n_steps: (B,) int steps per trial; n_goals: (B,) int goals per trial.
+        belief: (B, T, G) the beliefs the recordings logged online (``Trial.belief``), NaN where a trial
+            logged none; None when no trial of the batch did (read by the ``logged`` method).
     """
 
     t: np.ndarray
@@ -41,6 +43,7 @@ class TrialBatch:
     true_goal: np.ndarray
     n_steps: np.ndarray
     n_goals: np.ndarray
+    belief: np.ndarray | None = None
 
     @property
     def n_trials(self) -> int:
@@ -61,7 +64,8 @@ class TrialBatch:
     def take(self, index: np.ndarray | Sequence[int]) -> TrialBatch:
         """A batch of the trials at `index` (repeats allowed: fit-beta tiles trials × β candidates)."""
         idx = np.asarray(index, dtype=np.int64)
-        return TrialBatch(**{name: getattr(self, name)[idx] for name in self.__dataclass_fields__})
+        return TrialBatch(**{name: None if getattr(self, name) is None else getattr(self, name)[idx]
+                             for name in self.__dataclass_fields__})
 
     @classmethod
     def from_arrays(
@@ -129,6 +133,8 @@ class TrialBatch:
         goals[..., 6] = 1.0
         goal_mask = np.zeros((b, g), bool)
         true_goal = np.full((b, t_len), -1, np.int64)
+        logged = [getattr(tr, "belief", None) for tr in trials]
+        belief = np.full((b, t_len, g), np.nan) if any(v is not None for v in logged) else None
         for i, tr in enumerate(trials):
             n, ng = tr.t.shape[0], tr.goals.shape[0]
             if n:
@@ -143,8 +149,10 @@ class TrialBatch:
             valid[i, :n] = True
             goals[i, :ng] = tr.goals
             goal_mask[i, :ng] = True
+            if belief is not None and logged[i] is not None:
+                belief[i, :n, :ng] = logged[i]
         return cls(
             t=t, x=x, q=q, u_h=u_h, dof_mask=dof, valid=valid, goals=goals, goal_mask=goal_mask,
             true_goal=true_goal, n_steps=valid.sum(axis=1).astype(np.int64),
-            n_goals=goal_mask.sum(axis=1).astype(np.int64),
+            n_goals=goal_mask.sum(axis=1).astype(np.int64), belief=belief,
         )

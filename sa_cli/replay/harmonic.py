@@ -1,0 +1,575 @@
+"""HARMONIC run folders (Newman et al., IJRR 2022) as recordings and `Trial` objects (docs/harmonic.md).
+
+A HARMONIC copy is laid out as ``harmonic_0.5.0/pNNN/{run,check,calib}/NNN/``; each ``NNN`` folder is one
+run (one reach for a morsel), which `sa` reads as one recording of one trial::
+
+    stats/run_info.yaml          YAML list of [key, value] pairs; start_time, end_time (epoch s).
+                                 A run is valid iff this file exists (HARPLab's readers test exactly that).
+    text_data/<stream>.csv       one CSV per stream, a header row; read by column name, never by position
+    text_data/morsel.yaml        morsel0..morsel2: 4x4 transform or null; stated_goal; goal_success, any_success
+    text_data/control_mode.txt   one character: '0' teleoperation, anything else an assistance level
+
+Streams become `DecodedTopic` tables named ``/<stream>`` (``/robot_position``, ``/input_info``, ...), with
+every column of the CSV under its header name and the ``timestamp`` column as the log time; the three
+metadata files become one-message topics ``/run_info``, ``/morsel``, ``/control_mode`` (so the decode cache
+holds everything a trial needs). `build_trials` turns a decoded run into its `Trial` through the
+``harmonic`` topic map (`data/schemas/topic-maps/harmonic.toml`).
+
+Timestamps: HARPLab's playback reader for dataset 0.5.0 adds ``start_time`` to every CSV ``timestamp``
+(the 0.5.0 "new time reference"); older releases store epoch seconds. A stream whose timestamps are all
+below `RELATIVE_BELOW_S` (1e9 s, September 2001 as an epoch) is read as seconds from ``start_time``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sa_cli.errors import LogFormatError, SchemaError
+
+FORMAT = "harmonic"
+TEXT_DIR = "text_data"
+RUN_INFO = Path("stats") / "run_info.yaml"
+MORSEL_FILE = Path(TEXT_DIR) / "morsel.yaml"
+CONTROL_MODE_FILE = Path(TEXT_DIR) / "control_mode.txt"
+# The streams HARPLab's readers document; any other CSV in text_data is read too.
+STREAMS = (
+    "ada_joy", "input_info", "assistance_info", "joint_positions", "robot_position", "myo_emg", "gaze_positions",
+)
+META_TOPICS = ("/run_info", "/morsel", "/control_mode")
+RELATIVE_BELOW_S = 1e9
+INVALID_RUN = "no stats/run_info.yaml (HARPLab's mark of an invalid run): skipped"
+ARM_JOINTS = tuple(f"mico_joint_{i}" for i in range(1, 7))
+JOINTS = (*ARM_JOINTS, "mico_joint_finger_1", "mico_joint_finger_2")
+TWIST_SUFFIXES = ("x", "y", "z", "r", "p", "yaw")  # linear x, y, z; angular about x (roll), y (pitch), z (yaw)
+MORSEL_KEY = re.compile(r"morsel(\d+)")
+P_GOAL = re.compile(r"p_goal_(\d+)")
+FK_WARN_M = 0.02
+
+
+class InvalidRunWarning(UserWarning):
+    """A HARMONIC run folder without stats/run_info.yaml was skipped."""
+
+
+# --------------------------------------------------------------------------------------------- folders
+
+
+def is_run_dir(path: Path) -> bool:
+    """A folder holding ``text_data/`` (a HARMONIC run, valid or not)."""
+    return path.is_dir() and (path / TEXT_DIR).is_dir()
+
+
+def is_valid_run(path: Path) -> bool:
+    """A run folder with ``stats/run_info.yaml`` (HARPLab: ``DataRun::check_valid``)."""
+    return (path / RUN_INFO).is_file()
+
+
+def contains_runs(path: Path) -> bool:
+    """A run folder, a participant folder or a dataset root (some ``*/text_data`` below it)."""
+    if is_run_dir(path):
+        return True
+    return path.is_dir() and any(p.is_dir() for p in path.glob(f"**/{TEXT_DIR}"))
+
+
+def find_runs(root: Path) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """The run folders at or below `root` (sorted), and the invalid ones skipped with the reason."""
+    root = Path(root)
+    cands = [root] if is_run_dir(root) else sorted(
+        p.parent for p in root.glob(f"**/{TEXT_DIR}") if p.is_dir() and not any(
+            part.startswith(".") for part in p.relative_to(root).parts)
+    )
+    runs, skipped = [], []
+    for c in cands:
+        if is_valid_run(c):
+            runs.append(c)
+        else:
+            skipped.append((c, INVALID_RUN))
+    return runs, skipped
+
+
+def run_labels(run: Path) -> tuple[str, str, int]:
+    """(participant, kind, number) from ``pNNN/<kind>/NNN`` ("", "", 0 where the layout differs)."""
+    number = int(run.name) if run.name.isdigit() else 0
+    kind = run.parent.name if run.parent.name in ("run", "check", "calib") else ""
+    participant = run.parent.parent.name if kind else ""
+    return participant, kind, number
+
+
+# ------------------------------------------------------------------------------------------ metadata
+
+
+def _load_yaml(path: Path) -> Any:
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+
+    try:
+        return YAML(typ="safe", pure=True).load(path.read_text())
+    except FileNotFoundError:
+        raise SchemaError("file is missing", path) from None
+    except (YAMLError, UnicodeDecodeError) as exc:
+        raise SchemaError(f"not valid YAML: {str(exc).splitlines()[0]}", path) from None
+
+
+def read_run_info(run: Path) -> dict[str, Any]:
+    """``stats/run_info.yaml`` as a dict (the file is a list of [key, value] pairs).
+
+    Raises:
+        LogFormatError: the file is missing (an invalid run).
+        SchemaError: not a list of pairs, or no numeric start_time/end_time.
+    """
+    path = run / RUN_INFO
+    if not path.is_file():
+        raise LogFormatError(INVALID_RUN.removesuffix(": skipped"), run)
+    doc = _load_yaml(path)
+    if not isinstance(doc, list) or not all(isinstance(r, (list, tuple)) and len(r) == 2 for r in doc):
+        raise SchemaError("expected a YAML list of [key, value] pairs", path)
+    info = {str(k): v for k, v in doc}
+    for key in ("start_time", "end_time"):
+        try:
+            info[key] = float(info[key])
+        except KeyError:
+            raise SchemaError(f"no {key}", path) from None
+        except (TypeError, ValueError):
+            raise SchemaError(f"{key} is not a number: {info[key]!r}", path) from None
+    if info["end_time"] < info["start_time"]:
+        raise SchemaError("end_time is before start_time", path)
+    return info
+
+
+@dataclass(frozen=True)
+class Morsels:
+    """``morsel.yaml``: the morsel keys by index (null ones included), their transforms, the stated goal."""
+
+    indices: tuple[int, ...]
+    transforms: dict[int, np.ndarray | None]
+    stated_goal: int
+    goal_success: bool | None
+    any_success: bool | None
+
+    @property
+    def present(self) -> tuple[int, ...]:
+        """Indices of the non-null morsels, ascending."""
+        return tuple(i for i in self.indices if self.transforms[i] is not None)
+
+
+def read_morsels(run: Path) -> Morsels:
+    """Parse ``text_data/morsel.yaml`` (keys ``morsel<i>``; other keys such as ``morsel_perm`` ignored).
+
+    Raises:
+        SchemaError: missing file, a transform that is not 4x4 numbers, no integer stated_goal.
+    """
+    path = run / MORSEL_FILE
+    doc = _load_yaml(path)
+    if not isinstance(doc, dict):
+        raise SchemaError("expected a YAML mapping", path)
+    transforms: dict[int, np.ndarray | None] = {}
+    for key, value in doc.items():
+        m = MORSEL_KEY.fullmatch(str(key))
+        if not m:
+            continue
+        if value is None:
+            transforms[int(m.group(1))] = None
+            continue
+        try:
+            mat = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise SchemaError(f"{key}: not a 4x4 matrix of numbers", path) from None
+        if mat.shape != (4, 4) or not np.all(np.isfinite(mat)):
+            raise SchemaError(f"{key}: expected a 4x4 transform, got shape {mat.shape}", path)
+        transforms[int(m.group(1))] = mat
+    if not transforms:
+        raise SchemaError("no morsel<i> keys", path)
+    try:
+        stated = int(doc["stated_goal"])
+    except KeyError:
+        raise SchemaError("no stated_goal", path) from None
+    except (TypeError, ValueError):
+        raise SchemaError(f"stated_goal is not an integer: {doc['stated_goal']!r}", path) from None
+
+    def flag(key: str) -> bool | None:
+        v = doc.get(key)
+        return None if v is None else bool(v)
+
+    return Morsels(tuple(sorted(transforms)), transforms, stated, flag("goal_success"), flag("any_success"))
+
+
+def read_control_mode(run: Path) -> str:
+    """The one character of ``text_data/control_mode.txt`` ('0' = teleoperation).
+
+    Raises:
+        SchemaError: missing or empty file.
+    """
+    path = run / CONTROL_MODE_FILE
+    try:
+        text = path.read_text().strip()
+    except FileNotFoundError:
+        raise SchemaError("file is missing", path) from None
+    if not text:
+        raise SchemaError("empty (expected one character, '0' = teleoperation)", path)
+    return text
+
+
+def assistance_of(control_mode: str) -> tuple[str, str]:
+    """(stage, assistance) of a control mode: '0' → ("teleop", "none"); c → ("shared", "harmonic-c")."""
+    return ("teleop", "none") if control_mode == "0" else ("shared", f"harmonic-{control_mode}")
+
+
+# -------------------------------------------------------------------------------------------- streams
+
+
+def _seconds_to_ns(s: np.ndarray) -> np.ndarray:
+    whole = np.floor(s)
+    return whole.astype(np.int64) * 1_000_000_000 + np.round((s - whole) * 1e9).astype(np.int64)
+
+
+def stream_times(ts: np.ndarray, start_time: float) -> np.ndarray:
+    """int64 ns epoch times of a ``timestamp`` column (relative ones shifted by start_time, module doc)."""
+    ts = np.asarray(ts, float)
+    if ts.size and np.all(ts < RELATIVE_BELOW_S):
+        return _seconds_to_ns(np.array([start_time]))[0] + np.round(ts * 1e9).astype(np.int64)
+    return _seconds_to_ns(ts)
+
+
+def read_stream(run: Path, name: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
+    """Header and columns of ``text_data/<name>.csv`` (numbers as float64, others as str), None if absent.
+
+    Raises:
+        SchemaError: an empty file (no header), an unparsable CSV, or no ``timestamp`` column.
+    """
+    import pandas as pd
+
+    path = run / TEXT_DIR / f"{name}.csv"
+    if not path.is_file():
+        return None
+    try:
+        df = pd.read_csv(path, low_memory=False)
+    except pd.errors.EmptyDataError:
+        raise SchemaError("empty file (no header row)", path) from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise SchemaError(f"not a readable CSV: {str(exc).splitlines()[0]}", path) from None
+    header = [str(c).strip() for c in df.columns]
+    if "timestamp" not in header:
+        raise SchemaError(f"no column 'timestamp' (columns: {', '.join(header[:12])})", path)
+    cols: dict[str, np.ndarray] = {}
+    for raw_name, name_ in zip(df.columns, header, strict=True):
+        s = df[raw_name]
+        if s.dtype.kind in "biuf" or len(s) == 0:
+            cols[name_] = s.to_numpy(float)
+        else:
+            num = pd.to_numeric(s, errors="coerce")
+            cols[name_] = num.to_numpy(float) if num.notna().sum() == s.notna().sum() and len(s) else np.array(
+                ["" if v != v else str(v) for v in s], dtype=object)
+    if cols["timestamp"].dtype == object:
+        raise SchemaError("column 'timestamp' holds non-numbers", path)
+    return header, cols
+
+
+def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float]:
+    info = read_run_info(run)
+    out: dict[str, dict[str, Any]] = {}
+    out["/run_info"] = {
+        k: (np.array([float(v)]) if isinstance(v, (int, float)) and not isinstance(v, bool)
+            else np.array([str(v)], dtype=object))
+        for k, v in info.items()
+    }
+    try:
+        morsels = read_morsels(run)
+    except SchemaError:
+        morsels = None
+    if morsels is not None:
+        cols: dict[str, Any] = {}
+        for i in morsels.indices:
+            mat = morsels.transforms[i]
+            cols[f"morsel{i}"] = (np.full((1, 16), np.nan) if mat is None else mat.reshape(1, 16)).astype(float)
+        cols["stated_goal"] = np.array([morsels.stated_goal], np.int64)
+        for key in ("goal_success", "any_success"):
+            v = getattr(morsels, key)
+            cols[key] = np.array([-1 if v is None else int(v)], np.int64)
+        out["/morsel"] = cols
+    if (run / CONTROL_MODE_FILE).is_file():
+        with contextlib.suppress(SchemaError):  # reported by decode_run, raised when a trial needs it
+            out["/control_mode"] = {"data": np.array([read_control_mode(run)], dtype=object)}
+    return out, info["start_time"]
+
+
+def decode_run(
+    path: str | Path,
+    topics: set[str] | None = None,
+    skip: set[str] | None = None,
+    select: Any = None,
+) -> Any:
+    """A HARMONIC run folder as a `Recording` (format ``harmonic``): one topic per stream CSV and per
+    metadata file. Missing documented streams and unreadable files are listed in ``problems``.
+
+    Raises:
+        LogFormatError: no stats/run_info.yaml (an invalid run).
+        SchemaError: run_info.yaml unreadable.
+    """
+    from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
+
+    run = Path(path)
+    meta, start_time = _meta_columns(run)
+    start_ns = int(stream_times(np.array([start_time]), 0.0)[0])
+    problems: list[str] = []
+    for f in (MORSEL_FILE, CONTROL_MODE_FILE):
+        if not (run / f).is_file():
+            problems.append(f"{f}: missing")
+    for f, reader_ in ((MORSEL_FILE, read_morsels), (CONTROL_MODE_FILE, read_control_mode)):
+        if (run / f).is_file():
+            try:
+                reader_(run)
+            except SchemaError as exc:
+                problems.append(f"{f}: {exc.message}")
+    names = sorted({p.stem for p in (run / TEXT_DIR).glob("*.csv") if not p.name.startswith(".")} | set())
+    for s in STREAMS:
+        if s not in names:
+            problems.append(f"{TEXT_DIR}/{s}.csv: missing")
+    wanted = None if topics is None else set(topics)
+    decoded: dict[str, DecodedTopic] = {}
+    infos: list[TopicInfo] = []
+    all_topics = [*(f"/{n}" for n in names), *meta]
+    chosen = set(select(all_topics)) | set(META_TOPICS) if select is not None else None
+    for topic, cols in meta.items():
+        infos.append(TopicInfo(topic, f"harmonic/{topic[1:]}", 1, None, start_ns, start_ns, "yaml"))
+        decoded[topic] = DecodedTopic(topic, f"harmonic/{topic[1:]}", np.array([start_ns], np.int64), cols)
+    for name in names:
+        topic = f"/{name}"
+        try:
+            got = read_stream(run, name)
+        except SchemaError as exc:
+            problems.append(f"{TEXT_DIR}/{name}.csv: {exc.message}")
+            continue
+        assert got is not None
+        _, cols = got
+        ns = stream_times(cols["timestamp"], start_time)
+        order = np.argsort(ns, kind="stable")
+        ns = ns[order]
+        cols = {k: v[order] for k, v in cols.items()}
+        n = int(ns.shape[0])
+        infos.append(TopicInfo(topic, f"harmonic/{name}", n, None, int(ns[0]) if n else None,
+                               int(ns[-1]) if n else None, "csv"))
+        if n == 0 or (skip and topic in skip) or (wanted is not None and topic not in wanted):
+            continue
+        if chosen is not None and topic not in chosen:
+            continue
+        decoded[topic] = DecodedTopic(topic, f"harmonic/{name}", ns, cols)
+    return Recording(run, FORMAT, decoded, infos, problems)
+
+
+def open_run(path: str | Path, topics: set[str] | None = None) -> tuple[list[Any], list[str]]:
+    """Raw topics of a run for `reader.open_recording` (times and counts; payloads are not kept)."""
+    from sa_cli.replay.mcap_io import RawTopic
+
+    rec = decode_run(path, topics)
+    raws = []
+    for i in rec.infos:
+        dt = rec.topics.get(i.topic)
+        ns = dt.log_ns if dt is not None else np.zeros(0, np.int64)
+        header = ",".join(dt.cols) if dt is not None else ""
+        n = ns.shape[0]
+        raws.append(RawTopic(i.topic, i.msgtype, i.encoding, "", header, ns, b"", np.zeros(n, np.int64),
+                             np.zeros(n, np.int64)))
+    return raws, rec.problems
+
+
+# --------------------------------------------------------------------------------------------- trials
+
+
+def _spec(v: Any, default_field: str = "") -> tuple[str, str]:
+    if isinstance(v, dict):
+        return str(v.get("topic", "")), str(v.get("field", default_field))
+    return str(v), default_field
+
+
+def _file_of(topic: str) -> str:
+    return f"{TEXT_DIR}/{topic.lstrip('/')}.csv"
+
+
+def _columns(dt: Any, names: list[str], run: Path) -> np.ndarray:
+    missing = [c for c in names if c not in dt.cols]
+    if missing:
+        raise SchemaError(
+            f"{_file_of(dt.topic)}: no column {missing[0]!r}"
+            + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""), run)
+    out = []
+    for c in names:
+        v = dt.cols[c]
+        if v.dtype == object:
+            raise SchemaError(f"{_file_of(dt.topic)}: column {c!r} holds non-numbers", run)
+        out.append(np.asarray(v, float))
+    return np.stack(out, axis=1)
+
+
+def fk_orientation(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tool-frame position and orientation (x, y, z, w) of (N, 6) MICO joint angles (rad) with sa's MICO
+    model (`sa_cli.sim.arm`, m1n6s200)."""
+    from sa_cli.sim.arm import Arm
+
+    with Arm("mico", gravity=False) as arm:
+        return arm.fk_many(np.asarray(joints, float))
+
+
+def build_trials(rec: Any, topic_map: Any, cfg: Any) -> list[Any]:
+    """The `Trial` of a decoded HARMONIC run, through the ``harmonic`` topic map (docs/harmonic.md).
+
+    Raises:
+        SchemaError: a missing stream file or column (named), a p_goal count that differs from the
+            number of morsel keys, no pose samples in the run_info window.
+    """
+    from sa_cli.replay import resample as rs
+    from sa_cli.replay.trial import Trial, TrialInfo
+
+    run = Path(rec.path)
+    sig = topic_map.signals
+    for topic, what in (("/run_info", RUN_INFO), ("/morsel", MORSEL_FILE), ("/control_mode", CONTROL_MODE_FILE)):
+        if topic not in rec.topics:
+            detail = next((p for p in rec.problems if p.startswith(str(what))), f"{what}: missing")
+            raise SchemaError(detail, run)
+    ri = rec.topics["/run_info"].cols
+    start = int(stream_times(np.array([float(ri["start_time"][0])]), 0.0)[0])
+    end = int(stream_times(np.array([float(ri["end_time"][0])]), 0.0)[0])
+    mc = rec.topics["/morsel"].cols
+    control_mode = str(rec.topics["/control_mode"].cols["data"][0])
+    indices = sorted(int(k[6:]) for k in mc if MORSEL_KEY.fullmatch(k))
+    present = [i for i in indices if not np.all(np.isnan(mc[f"morsel{i}"][0]))]
+    goal_names = tuple(f"morsel{i}" for i in present)
+    goals = np.zeros((len(present), 7))
+    for j, i in enumerate(present):
+        goals[j, :3] = np.asarray(mc[f"morsel{i}"][0], float).reshape(4, 4)[:3, 3]
+    # orientation of a morsel is not a goal orientation for the fork: left unknown (zero quaternion)
+
+    def stream(name: str, required: bool) -> tuple[Any, str]:
+        spec = sig.get(name)
+        if spec is None:
+            return None, ""
+        topic, field_ = _spec(spec)
+        dt = rec.topics.get(topic)
+        if dt is None:
+            present_ = any(i.topic == topic for i in rec.infos)
+            if required:
+                why = "has no rows" if present_ else "is missing"
+                raise SchemaError(f"stream file {_file_of(topic)} {why} (needed for {name})", run)
+            if not present_:
+                warnings.warn(f"{run}: stream file {_file_of(topic)} is missing; no {name}", stacklevel=3)
+        return dt, field_
+
+    def window(dt: Any) -> tuple[np.ndarray, np.ndarray]:
+        ts = dt.log_ns
+        idx = rs.clean_times(ts, f"{run}: {_file_of(dt.topic)}")
+        ts = ts[idx]
+        sel = (ts >= start) & (ts <= end)
+        return ts[sel], idx[sel]
+
+    pose_t, pose_f = stream("pose", True)
+    pts, pidx = window(pose_t)
+    if pts.size == 0:
+        raise SchemaError(f"{_file_of(pose_t.topic)}: no samples between start_time and end_time", run)
+    px = _columns(pose_t, [f"{pose_f}_{a}" for a in "xyz"], run)[pidx]
+    grid = pts if cfg.rate == 0 else rs.make_grid(start, int(min(end, pts[-1])), cfg.rate)
+    n = grid.shape[0]
+    snap = cfg.snap_ns
+    timeout = int(round(cfg.command_timeout * 1e9))
+    x = rs.interp_linear(pts, px, grid, snap)
+
+    kw: dict[str, Any] = {}
+    jt, jf = stream("joints", True)
+    jts, jidx = window(jt)
+    if jts.size == 0:
+        raise SchemaError(f"{_file_of(jt.topic)}: no samples between start_time and end_time", run)
+    jpos = _columns(jt, [f"{j}{jf or '_pos'}" for j in ARM_JOINTS], run)[jidx]
+    fingers = [f"{j}{jf or '_pos'}" for j in JOINTS[6:]]
+    if all(c in jt.cols for c in fingers):
+        jpos = np.concatenate([jpos, _columns(jt, fingers, run)[jidx]], axis=1)
+    joints = rs.interp_linear(jts, np.unwrap(jpos, axis=0), grid, snap)
+    kw["joints"], kw["joint_names"] = joints, JOINTS[: joints.shape[1]]
+    fk_x, q = fk_orientation(joints[:, :6])
+    ee_t = rec.topics.get(pose_t.topic)
+    if ee_t is not None and all(f"mico_end_effector_{a}" in ee_t.cols for a in "xyz"):
+        ee = rs.interp_linear(pts, _columns(ee_t, [f"mico_end_effector_{a}" for a in "xyz"], run)[pidx], grid, snap)
+        err = float(np.median(np.linalg.norm(fk_x - ee, axis=1)))
+        kw_extra = {"fk_position_error_m": err}
+        if err > FK_WARN_M:
+            warnings.warn(
+                f"{run}: FK of the recorded joints with sa's MICO model is {err * 100:.1f} cm from the recorded "
+                "mico_end_effector (median): the orientation from FK may not match this copy's conventions",
+                stacklevel=2)
+    else:
+        kw_extra = {}
+
+    ut, uf = stream("user_cmd", True)
+    uts, uidx = window(ut)
+    u_h = rs.hold(uts, _columns(ut, [f"{uf}_{s}" for s in TWIST_SUFFIXES], run)[uidx], grid, snap, timeout)
+
+    at, af = stream("robot_cmd", False)
+    if at is not None:
+        ats, aidx = window(at)
+        kw["u_robot"] = rs.hold(ats, _columns(at, [f"{af}_{s}" for s in TWIST_SUFFIXES], run)[aidx], grid, snap,
+                                timeout)
+    bt, bf = stream("assistance", False)
+    if bt is not None:
+        prefix = re.compile(rf"{re.escape(bf or 'p_goal')}_(\d+)")
+        found = sorted(int(m.group(1)) for c in bt.cols if (m := prefix.fullmatch(c)))
+        if len(found) != len(indices) or found != list(range(len(found))):
+            cols_ = ", ".join(f"{bf or 'p_goal'}_{i}" for i in found) or "none"
+            raise SchemaError(
+                f"{_file_of(bt.topic)}: {len(found)} {bf or 'p_goal'} column(s) ({cols_}) for {len(indices)} morsel "
+                f"key(s) in {MORSEL_FILE} ({', '.join(f'morsel{i}' for i in indices)})", run)
+        if found and indices != list(range(len(indices))):
+            raise SchemaError(f"morsel keys {indices} are not morsel0..morsel{len(indices) - 1}", run / MORSEL_FILE)
+        bts, bidx = window(bt)
+        # p_goal_i belongs to morsel{i}: columns taken by index, the null morsels' dropped
+        p_all = _columns(bt, [f"{bf or 'p_goal'}_{i}" for i in indices], run)[bidx]
+        absent = [k for k, i in enumerate(indices) if i not in present]
+        if absent and p_all.size and np.nanmax(np.abs(p_all[:, absent])) > 1e-9:
+            warnings.warn(f"{run}: {_file_of(bt.topic)}: null morsel(s) "
+                          f"{', '.join(f'morsel{indices[k]}' for k in absent)} have non-zero p_goal; dropped",
+                          stacklevel=2)
+        belief = p_all[:, [k for k, i in enumerate(indices) if i in present]]
+        if bts.size:
+            kw["belief"] = rs.hold(bts, belief, grid, snap, None, np.nan)
+    rt, _ = stream("raw", False)
+    if rt is not None:
+        rts, ridx = window(rt)
+        axes = [c for c in ("axes_x", "axes_y", "axes_z") if c in rt.cols]
+        buttons = sorted((c for c in rt.cols if re.fullmatch(r"buttons_\d+", c)), key=lambda c: int(c[8:]))
+        if axes and rts.size:
+            kw["raw_axes"] = rs.hold(rts, _columns(rt, axes, run)[ridx], grid, snap, None, 0.0)
+        if buttons and rts.size:
+            kw["raw_buttons"] = rs.hold(rts, _columns(rt, buttons, run)[ridx], grid, snap, None, 0.0)
+
+    participant, kind, number = run_labels(run)
+    stage, assistance = assistance_of(control_mode)
+    stated = int(mc["stated_goal"][0])
+    stated_name = f"morsel{stated}"
+    if stated_name not in goal_names:
+        warnings.warn(f"{run}: stated_goal {stated} is not a non-null morsel; true goal unknown", stacklevel=2)
+    gs, anys = int(mc["goal_success"][0]), int(mc["any_success"][0])
+    defaults = dict(topic_map.defaults)
+    info = TrialInfo(
+        study=str(defaults.get("study", "harmonic")),
+        subject=participant,
+        group=str(defaults.get("group", "uninjured")),
+        interface=str(defaults.get("interface", "joystick2")),
+        task=kind,
+        trial=number,
+        stage=stage,
+        assistance=assistance,
+        goal_names=goal_names,
+        initial_goal=stated_name if stated_name in goal_names else "",
+    )
+    true_goal = np.full(n, goal_names.index(stated_name) if stated_name in goal_names else -1, np.int64)
+    trial_id = "/".join(str(p) for p in (participant, kind, run.name) if p) or run.name
+    return [Trial.create(
+        info=info, trial_id=trial_id, source=str(run), start_ns=start, t=(grid - start) / 1e9, x=x, q=q, u_h=u_h,
+        gripper=np.zeros(n), mode=np.full(n, -1), goals=goals, goal_names=goal_names, true_goal=true_goal,
+        success=None if gs < 0 else bool(gs),
+        extra={"control_mode": control_mode, "any_success": None if anys < 0 else bool(anys),
+               "end_ns": end, **kw_extra},
+        **kw,
+    )]
