@@ -151,3 +151,74 @@ def confusion_cmd(
             echo(f"{clean(name, newlines=False)}: {result.prompts[name]} prompts; p(registered = prompted) {diag}")
     if strict and result.failures:
         raise ReplayFailed(f"{len(result.failures)} recording(s) failed", out)
+
+
+@app.command("compare")
+def compare_cmd(
+    run: Annotated[Path, typer.Argument(help="Run directory of `sa infer replay` (with the reference method).")],
+    against: Annotated[str, typer.Option("--against", help="Reference method (default: logged, the belief "
+                                                           "the recordings logged online).")] = "logged",
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the tables (default RUN/compare).")]
+    = None,
+    force: ForceOpt = False,
+    json_: JsonOpt = False,
+    quiet: QuietOpt = False,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Per trial, each method against a reference: mean |Δp(goal)| and the share of steps whose arg max agrees.
+
+    Example:  sa infer compare run --against logged   (run: sa infer replay ... --methods javdani,logged --out run)
+    """
+    from sa_cli.commands._common import echo
+    from sa_cli.pipelines.compare import compare_run
+
+    set_verbosity(quiet, verbose)
+    result = compare_run(run, against=against, out=out, force=force)
+    if json_:
+        print_json({"out": str(result.out), "against": result.against, "skipped_methods": result.skipped,
+                    "summary": result.summary.to_dict(orient="records"),
+                    "trials": result.per_trial.to_dict(orient="records")})
+        return
+    info(f"wrote {result.out / 'compare_trials.csv'} and compare_summary.csv")
+    for m in result.skipped:
+        info(f"{clean(m, newlines=False)}: not probabilistic (scores), left out")
+    width = max([10, *(len(str(m)) + 1 for m in result.summary["method"])])
+    echo(f"{'method':<{width}} {'trials':>6} {'mean |Δp|':>11} {'max |Δp|':>10} {'arg max agrees %':>17}")
+    for r in result.summary.itertuples(index=False):
+        echo(f"{clean(r.method, newlines=False):<{width}} {r.n_trials:>6} {r.mean_abs_diff:>11.3g} "
+             f"{r.max_abs_diff:>10.3g} {100 * r.argmax_agreement:>17.1f}")
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    run: Annotated[Path, typer.Argument(help="Run directory of `sa infer replay`.")],
+    folds: Annotated[int | None, typer.Option("--folds", help="Cross-validation folds grouped by participant "
+                                                              "(default: leave one participant out).")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the tables (default RUN/evaluate).")]
+    = None,
+    force: ForceOpt = False,
+    json_: JsonOpt = False,
+    quiet: QuietOpt = False,
+    verbose: VerboseOpt = False,
+) -> None:
+    """HARMONIC users' metrics per method: accuracy with ties counted wrong, mean and median p(true goal),
+    over folds grouped by participant (docs/harmonic.md).
+
+    Example:  sa infer evaluate run --folds 2
+    """
+    from sa_cli.commands._common import echo
+    from sa_cli.pipelines.compare import evaluate_run
+
+    set_verbosity(quiet, verbose)
+    result = evaluate_run(run, folds=folds, out=out, force=force)
+    if json_:
+        print_json({"out": str(result.out), "summary": result.summary.to_dict(orient="records"),
+                    "folds": result.per_fold.to_dict(orient="records")})
+        return
+    info(f"wrote {result.out / 'evaluate_summary.csv'} (and evaluate_trials.csv, evaluate_folds.csv)")
+    width = max([10, *(len(str(m)) + 1 for m in result.summary["method"])])
+    echo(f"{'method':<{width}} {'accuracy %':>11} {'± sd folds':>10} {'mean p(true)':>13} {'median p(true)':>15}")
+    for r in result.summary.itertuples(index=False):
+        echo(f"{clean(r.method, newlines=False):<{width}} {_fmt(100 * r.accuracy, '.1f'):>11} "
+             f"{_fmt(100 * r.accuracy_fold_sd, '.1f'):>10} {_fmt(r.mean_p_true, '.3f'):>13} "
+             f"{_fmt(r.median_p_true, '.3f'):>15}")
