@@ -184,7 +184,7 @@ def test_cli_docking_json_csv_png(tmp_path: Path) -> None:
     res = runner.invoke(app, ["perceive", "docking", str(tmp_path / "table.npz"), "--out", str(tmp_path / "d.csv"),
                               "--png", str(tmp_path / "top.png"), "--json"])
     assert res.exit_code == 0, res.output
-    data = json.loads(res.stdout[res.stdout.index("{"):])
+    data = json.loads(res.stdout[res.stdout.index("{"):])["records"][0]
     assert data["structures"][0]["shape"] == "rectangular" and len(data["locations"]) == 6
     assert {loc["status"] for loc in data["locations"]} == {"safe", "blocked"}
     import pandas as pd
@@ -200,7 +200,7 @@ def test_cli_docking_json_csv_png(tmp_path: Path) -> None:
     other = runner.invoke(app, ["perceive", "docking", str(tmp_path / "table.npz"), "--camera-height", "1.6",
                                 "--json"])
     assert other.exit_code == 0
-    moved = json.loads(other.stdout[other.stdout.index("{"):])
+    moved = json.loads(other.stdout[other.stdout.index("{"):])["records"][0]
     assert moved["structures"][0]["height"] == pytest.approx(1.05, abs=0.01)  # 1.6 − 0.55
 
 

@@ -40,7 +40,7 @@ def test_every_log_command_has_an_example_in_its_help() -> None:
 def test_info_json_reports_topics_counts_trials(logs: Path, tmp_path: Path) -> None:
     result = runner.invoke(app, ["log", "info", str(logs / "a.mcap"), "--json", "--cache", str(tmp_path / "c")])
     assert result.exit_code == 0, result.output
-    info = json.loads(result.output)
+    info = json.loads(result.output)["records"][0]
     topics = {t["topic"]: t for t in info["topics"]}
     assert topics["/sa/ee_pose"]["count"] == 30 and topics["/sa/ee_pose"]["declared"] == 30
     assert topics["/sa/ee_pose"]["rate_hz"] == pytest.approx(10.0)

@@ -279,7 +279,7 @@ def test_cli_segment_from_recording(tmp_path: Path) -> None:
     args = ["perceive", "segment", str(path), "--topic", "/sa/cloud", "--index", "1", "--json"]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
-    data = json.loads(res.stdout[res.stdout.index("{"):])
+    data = json.loads(res.stdout[res.stdout.index("{"):])["records"][0]
     assert data["n_points"] == len(scene) and data["source"].endswith("#/sa/cloud@1")
     assert data["n_table"] == len(table) and data["n_clusters"] == 1 and data["clusters"][0]["n_points"] == 800
     assert sorted(data["clusters"][0]["indices"]) == list(range(len(table), len(scene)))

@@ -262,7 +262,7 @@ def test_cli_segment_json_and_score(external: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     res = runner.invoke(app, ["perceive", "segment", str(cloud), "--json", "--out", str(tmp_path / "s.json")])
     assert res.exit_code == 0, res.output
-    data = json.loads(res.stdout[res.stdout.index("{"):])
+    data = json.loads(res.stdout[res.stdout.index("{"):])["records"][0]
     assert data["may_be_merged"] and data["nan_dropped"] == 134084
     assert max(data["table_indices"]) < 307200  # indices in the file's organized order
     res = runner.invoke(app, ["perceive", "score", str(external / "pcl"), str(tmp_path / "s.json"),

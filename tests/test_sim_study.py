@@ -183,7 +183,7 @@ def test_recordings_hold_the_schema_v1_topics(study: Path) -> None:
                         ("S01_task2_teleop_box.mcap", {"/sa/human_prediction"})]:
         res = runner.invoke(app, ["log", "info", str(study / "logs" / name), "--json"])
         assert res.exit_code == 0, res.output
-        info = json.loads(res.stdout)
+        info = json.loads(res.stdout)["records"][0]
         topics = {t["topic"] for t in info["topics"]}
         assert SCHEMA_V1 | extra <= topics
         assert info["schema_version"] == 1 and not info["problems"]

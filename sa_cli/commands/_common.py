@@ -164,6 +164,36 @@ def print_json(obj: Any) -> None:
     typer.echo(json.dumps(to_jsonable(obj), indent=2))
 
 
+def failure_list(failures: Iterable[Any]) -> list[dict[str, str]]:
+    """Failures as ``[{"path": ..., "error": ...}]`` from (path, message) pairs or dicts ("error"/"message")."""
+    out: list[dict[str, str]] = []
+    for f in failures:
+        if isinstance(f, dict):
+            out.append({"path": str(f.get("path", "")), "error": str(f.get("error", f.get("message", "")))})
+        else:
+            path, message = f
+            out.append({"path": str(path), "error": str(message)})
+    return out
+
+
+def print_records(records: Iterable[Any], failures: Iterable[Any] = (), **extra: Any) -> None:
+    """--json of a command that gives one record per input: ``{"records": [...], "failures": [...]}``.
+
+    The same shape for one input and for many (docs/outputs.md, "--json"); `extra` keys come first.
+    """
+    print_json({**extra, "records": list(records), "failures": failure_list(failures)})
+
+
+def print_result(result: Any, failures: Iterable[Any] | None = None) -> None:
+    """--json of a command that gives one result from all its inputs: its fields plus ``"failures"``.
+
+    `failures` defaults to the result's own ``failures`` field, normalized by `failure_list`.
+    """
+    doc = to_jsonable(result)
+    doc["failures"] = failure_list((doc.get("failures") or []) if failures is None else failures)
+    print_json(doc)
+
+
 def progress(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
     """Iterate with a rich progress bar on stderr (hidden with --quiet or when not a terminal)."""
     items = list(items) if total is None and not hasattr(items, "__len__") else items

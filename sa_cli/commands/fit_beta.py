@@ -23,7 +23,7 @@ from sa_cli.commands._common import (
     err_console,
     executor_option,
     info,
-    print_json,
+    print_result,
     set_verbosity,
     state,
     warn,
@@ -105,7 +105,7 @@ def fit_beta(
     for subj, reason in result.skipped:
         warn(f"subject {subj} skipped: {reason}")
     if json_:
-        print_json(result.summary())
+        print_result(result.summary())
     else:
         info(f"fitted {len(result.betas)} subject(s) → {result.outputs['betas']}")
         echo(f"{'subject':<12} {'beta':>9} {'95% CI':>21} {'log-loss':>9} {'trials':>6}  bound")

@@ -23,6 +23,8 @@ from sa_cli.commands._common import (
     executor_option,
     info,
     print_json,
+    print_records,
+    print_result,
     progress_callback,
     set_verbosity,
     warn,
@@ -68,9 +70,7 @@ def info_cmd(
         except SaError as exc:
             failures.append({"path": str(path), "error": exc.message})
     if json_:
-        print_json(results if len(results) != 1 or failures else results[0]) if not failures else print_json(
-            {"recordings": results, "failures": failures}
-        )
+        print_records(results, failures)
     else:
         for r in results:
             _print_info(r, verbose)
@@ -232,7 +232,7 @@ def export_cmd(
     for path, message in result.failures:
         warn(f"{path}: {message}")
     if json_:
-        print_json(result)
+        print_result(result)
     else:
         info(
             f"wrote {result.out} ({result.rows} rows, {result.trials} trials from "

@@ -22,6 +22,7 @@ from sa_cli.commands._common import (
     esc,
     info,
     print_json,
+    print_records,
     progress_callback,
     set_verbosity,
     warn,
@@ -92,7 +93,7 @@ def segment(
         write_results(records, out, config=cfg, force=force)
         info(f"wrote {out}")
     if json_out:
-        print_json(records[0] if len(records) == 1 and len(clouds) == 1 else records)
+        print_records(records, failures)
     else:
         for r in records:
             console.print(f"[bold]{esc(r['cloud'])}[/bold]: {r['n_points']} points ({r['nan_dropped']} NaN dropped); "
@@ -185,7 +186,7 @@ def docking(
                 plot_top_view(cloud, res, cfg, png / f"{rec['cloud']}.png", force=force)
         info(f"wrote {png}")
     if json_out:
-        print_json(records[0] if len(records) == 1 and len(clouds) == 1 else records)
+        print_records(records, failures)
     else:
         for r in records:
             shapes = ", ".join(f"{s['id']}:{s['shape']}@{s['height']:.2f}m" for s in r["structures"]) or "none"

@@ -17,6 +17,7 @@ from sa_cli.commands._common import (
     echo,
     info,
     print_json,
+    print_records,
     progress_callback,
     set_verbosity,
     warn,
@@ -104,7 +105,7 @@ def grasps(
         pg.write_document(out, doc, force)
         info(f"wrote {out}")
     if json_:
-        print_json(doc)
+        print_records(records, failures, format=pg.FORMAT, config=doc["config"])
     if failures and strict:
         raise CheckFailed(f"{len(failures)} of {len(clouds)} clouds failed")
 

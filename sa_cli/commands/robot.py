@@ -17,6 +17,7 @@ from sa_cli.commands._common import (
     VerboseOpt,
     info,
     print_json,
+    print_result,
     progress_callback,
     set_verbosity,
     warn,
@@ -175,7 +176,7 @@ def counterfactual_cmd(
     for path, msg in summary["failures"]:
         warn(f"{path}: {msg}")
     if json_:
-        print_json({k: v for k, v in summary.items() if k != "trials"} | {"trials": summary["trials"]})
+        print_result({k: v for k, v in summary.items() if k != "trials"} | {"trials": summary["trials"]})
     else:
         info(f"assumption: {summary['assumption']}")
         info(f"{summary['n_trials']} trial(s), method {summary['method']}: faster in {summary['n_faster']} "
