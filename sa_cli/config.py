@@ -169,3 +169,23 @@ def replace(obj: C, **changes: Any) -> C:
     if callable(validate):
         validate()
     return new
+
+
+@dataclasses.dataclass(frozen=True)
+class StatsConfig:
+    """``[stats]``: which trials the statistics of `sa stats summarize` use (docs/statistics.md).
+
+    Attributes:
+        inference_stages: stages whose trials the inference statistics and Fig 6.6–6.8 score; default the
+            dissertation's: stage-one teleoperation ("without autonomy assistance", §6.6.3.1). The
+            β-training stage is never scored (β* was fitted on it).
+        beta_stage: the stage β* is fitted on (`sa fit-beta --stage`).
+    """
+
+    inference_stages: tuple[str, ...] = ("teleop",)
+    beta_stage: str = "training"
+
+    def validate(self) -> None:
+        """Raises: ConfigError when no inference stage is named."""
+        if not self.inference_stages or not all(str(s).strip() for s in self.inference_stages):
+            raise ConfigError("stats.inference_stages must name at least one stage")

@@ -35,7 +35,7 @@ def test_demo_end_to_end(tmp_path):
                  "figures/fig6_6_correct_confident.png", "manifest.json"):
         assert (out / name).exists(), name
     findings = pd.read_csv(out / "run" / "stats" / "findings.csv")
-    assert list(findings["id"]) == [f for f, _ in FINDINGS]
+    assert set(findings["id"]) == {f for f, _ in FINDINGS}  # one row per claim × scenario, every claim present
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seed"] == 3 and set(manifest["timings_s"]) >= {"simulate", "replay", "report", "total"}
     trials = pd.read_parquet(out / "run" / "trials.parquet")
@@ -45,11 +45,14 @@ def test_demo_end_to_end(tmp_path):
 
 
 def test_summary_lines_are_five():
-    f = pd.DataFrame([{"id": fid, "finding": t, "status": "reproduced" if i % 2 else "not reproduced", "test": "x",
-                       "p": 0.01 * i, "stars": "", "detail": ""} for i, (fid, t) in enumerate(FINDINGS)],
-                     columns=FINDING_COLUMNS)
+    rows = []
+    for i, (fid, _) in enumerate(FINDINGS):
+        for k in range(2):  # two scenarios per claim: claims with odd i reproduced in both, even i in one
+            rows.append({"id": fid, "status": "reproduced" if (i % 2 or k == 0) else "not reproduced"})
+    f = pd.DataFrame(rows).reindex(columns=FINDING_COLUMNS)
     lines = summary_lines(f, 30, 1770, 100.0)
-    assert len(lines) == 5 and "3/7" in lines[0] and "F7 not reproduced p=0.060" in lines[4]
+    assert len(lines) == 5 and "8/17" in lines[0]
+    assert "F1 reproduced in 1 of 2 scenarios" in lines[1] and "F2 reproduced" in lines[1]
 
 
 def test_demo_help_has_example(capsys):

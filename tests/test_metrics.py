@@ -105,6 +105,9 @@ def test_subject_and_assistance_means(tmp_path):
     trials, preds = load_run(make_run(tmp_path))
     s = subject_means(trial_metrics(trials, preds))
     assert set(s.columns) >= {"subject", "group", "interface", "change_of_intent", "method", "n_trials"}
+    # inference statistics on stage-one teleop trials only (§6.6.3.1): T2 (teleop, change) × 2 methods
+    assert len(s) == 2 and set(s["change_of_intent"]) == {True}
+    s = subject_means(trial_metrics(trials, preds), inference_stages=("teleop", "shared"))
     assert len(s) == 4  # 1 subject × 2 conditions × 2 methods
     a = assistance_means(trials).set_index("assistance")
     assert a.loc["teleop", "completion_time_s"] == 8.0 and a.loc["rbii2", "mode_switches"] == 2

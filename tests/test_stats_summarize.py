@@ -92,7 +92,7 @@ def make_study_run(tmp: Path, seed: int = 0, n_subjects: int = 8, n_steps: int =
 
 @pytest.fixture(scope="module")
 def summarized(tmp_path_factory):
-    run = make_study_run(tmp_path_factory.mktemp("study"))
+    run = make_study_run(tmp_path_factory.mktemp("study"), n_subjects=12, n_steps=60)
     return run, summarize_run(run)
 
 
@@ -110,16 +110,26 @@ def test_summarize_writes_tables(summarized):
     assert (ll["df1"] == 2).all()  # amnesic has no log-loss: 3 methods
     tm = pd.read_csv(run / "metrics" / "trial_metrics.csv")
     assert tm.loc[tm.method == "amnesic", "mean_logloss"].isna().all()
-    assert len(tm) == 8 * 8 * 4
+    assert len(tm) == 12 * 8 * 4
 
 
 def test_findings_on_synthetic_effects(summarized):
     _, res = summarized
-    f = res.findings.set_index("id")
-    assert list(f.index) == [fid for fid, _ in FINDINGS]
-    for fid in ("F1", "F3", "F4", "F5", "F6", "F7"):
-        assert f.loc[fid, "status"] == "reproduced", (fid, f.loc[fid, "detail"])
-        assert f.loc[fid, "p"] < 0.05 and f.loc[fid, "test"]
+    f = res.findings
+    assert list(dict.fromkeys(f["id"])) == [fid for fid, _ in FINDINGS]  # every claim, in order
+    assert set(f["status"]) <= {"reproduced", "direction only (not significant)", "not reproduced", "not tested"}
+    # the synthetic run was built with the dissertation's directions: Amnesic worst in every scenario,
+    # own β* better, shared autonomy faster with fewer switches
+    for fid in ("F1", "F9", "F12", "F14"):
+        part = f[f["id"] == fid]
+        if fid == "F1":  # the synthetic Memory-based is built weak on change of intent (0.35 vs 0.2)
+            part = part[part["change_of_intent"] == False]  # noqa: E712
+        assert (part["status"] == "reproduced").all(), (fid, part["detail"].tolist())
+        assert (part["p"] < 0.05).all() and part["test"].str.len().gt(0).all()
+    f1 = f[f["id"] == "F1"]
+    assert len(f1) == 4 and (f1["omnibus_significant"] == True).all()  # noqa: E712  2 interfaces × 2 coi
+    assert f1["n"].tolist() == [6, 6, 6, 6]
+    assert f[f["id"] == "F10"]["p"].isna().all()  # no test named by the source: a direction, no p
 
 
 def test_refuses_to_overwrite(summarized):
@@ -165,7 +175,7 @@ def test_stats_summarize_cli(summarized, capsys):
         main(["stats", "summarize", str(run), "--force", "--posthoc", "holm", "--json"])
     assert exc.value.code == 0
     out = json.loads(capsys.readouterr().out)
-    assert [f["id"] for f in out["findings"]] == [fid for fid, _ in FINDINGS]
+    assert {f["id"] for f in out["findings"]} == {fid for fid, _ in FINDINGS}
     assert "stats/inference_anova.csv" in out["tables"]
     post = pd.read_csv(run / "stats" / "inference_posthoc.csv")
     assert set(post["p_adjust"]) == {"holm"}

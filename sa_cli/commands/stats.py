@@ -38,6 +38,10 @@ def summarize(
         Path | None, typer.Option("--betas-compare", help="betas_compare.csv (default beside --betas).")
     ] = None,
     posthoc: Annotated[str, typer.Option("--posthoc", help="bonferroni or holm.")] = "bonferroni",
+    config: Annotated[
+        Path | None, typer.Option("--config", help="TOML file; its [stats] table sets inference_stages "
+                                                   "(default: stage-one teleop trials, as the dissertation).")
+    ] = None,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -51,7 +55,7 @@ def summarize(
 
     set_verbosity(quiet, verbose)
     res = summarize_run(run, likert=likert, betas=betas, betas_compare=betas_compare, posthoc=posthoc,
-                        force=force, on_progress=lambda m: info(f"computing {m}"))
+                        config_path=config, force=force, on_progress=lambda m: info(f"computing {m}"))
     for msg in res.failures:
         warn(msg)
     if json_out:
@@ -59,7 +63,7 @@ def summarize(
                     "failures": res.failures})
         return
     info(f"wrote {len(res.tables)} tables under {run}")
-    _print_table(res.findings[["id", "status", "p", "finding"]], "findings")
+    _print_table(res.findings[["id", "scenario", "n", "p", "status", "claim"]], "findings (stats/findings.csv)")
 
 
 def _print_table(df: pd.DataFrame, title: str) -> None:

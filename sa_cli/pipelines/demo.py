@@ -167,21 +167,19 @@ def run_demo(
                       failures)
 
 
-def _status_word(findings: pd.DataFrame, fid: str) -> str:
-    row = findings[findings["id"] == fid]
+def _status_word(summary: pd.DataFrame, fid: str) -> str:
+    row = summary[summary["id"] == fid]
     if row.empty:
         return f"{fid} n/a"
     r = row.iloc[0]
-    p = r["p"]
-    ptxt = "" if pd.isna(p) else (" p<.001" if p < 0.001 else f" p={p:.3f}")
-    return f"{fid} {r['status']}{ptxt}"
+    return f"{fid} {r['status']}"
 
 
 def summary_lines(findings: pd.DataFrame, n_subjects: int, n_trials: int, seconds: float) -> list[str]:
-    """The five-line summary the demo ends with.
+    """The five-line summary the demo ends with (per claim: reproduced in how many of its scenarios).
 
     Args:
-        findings: ``stats/findings.csv``.
+        findings: ``stats/findings.csv`` (one row per claim × scenario).
         n_subjects: subjects simulated.
         n_trials: trials simulated.
         seconds: wall time.
@@ -189,15 +187,18 @@ def summary_lines(findings: pd.DataFrame, n_subjects: int, n_trials: int, second
     Returns:
         Five strings.
     """
-    n_rep = int((findings["status"] == "reproduced").sum())
+    from sa_cli.pipelines.findings import claim_summary
+
+    cs = claim_summary(findings)
+    n_rep = int((cs["status"] == "reproduced").sum())
+    n_tested = int((cs["status"] != "not tested").sum())
+    w = lambda *ids: ", ".join(_status_word(cs, i) for i in ids)  # noqa: E731
     return [
         f"Study: {n_subjects} simulated subjects, {n_trials} trials, analysed in {seconds:.0f} s; "
-        f"{n_rep}/{len(findings)} dissertation findings reproduced.",
-        f"Inference: Amnesic lowest correct & confident — {_status_word(findings, 'F1')}.",
-        f"Change of intent: RBII-2 > RBII-1 — {_status_word(findings, 'F2')}; Memory-based log-loss > RBII-2 — "
-        f"{_status_word(findings, 'F3')}.",
-        f"Personalization: own β* < ¬β* log-loss — {_status_word(findings, 'F4')}; joystick β* > Sip-N-Puff — "
-        f"{_status_word(findings, 'F5')}.",
-        f"Assistance: shared < teleop (time, switches) — {_status_word(findings, 'F6')}; RBII-2 < RBII-1 — "
-        f"{_status_word(findings, 'F7')}.",
+        f"{n_rep}/{n_tested} tested dissertation claims reproduced in every scenario (stats/findings.csv).",
+        f"Inference (stage-one teleop): vs Amnesic — {w('F1')}; best method — {w('F2', 'F3', 'F4', 'F5')}.",
+        f"RBII-2 vs RBII-1 — {w('F6')}; RBII-2 vs Memory-based log-loss on change — {w('F7')}; "
+        f"change vs no change — {w('F8')}.",
+        f"Personalization: own β* < ¬β* — {w('F9')}; joystick β* > Sip-N-Puff — {w('F10')}.",
+        f"Assistance: {w('F11', 'F12', 'F13', 'F14', 'F15')}; subjective {w('F16')}; observers {w('F17')}.",
     ]

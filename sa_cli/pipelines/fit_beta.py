@@ -38,6 +38,7 @@ from sa_cli.errors import LogFormatError, SchemaError
 from sa_cli.outputs import build_manifest, check_writable, write_json, write_table
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.replay.trial import Trial
+from sa_cli.stats.posthoc import pairwise_ttests
 
 BETA_COLUMNS = [
     "subject", "group", "interface", "beta", "logloss", "n_trials", "n_steps", "ci_low", "ci_high", "at_bound",
@@ -49,6 +50,48 @@ COMPARE_COLUMNS = [
 ]
 
 ProgressFn = Callable[[int, int], None]
+
+#: The one test of own β* vs ¬β* (Fig 6.9), printed by `sa fit-beta` and reported by `sa stats summarize`.
+COMPARE_TEST = "paired t-test (two-sided) of held-out RBII-2 log-loss, own β* vs ¬β*"
+
+
+def compare_test(table: pd.DataFrame, own: str = "logloss_own", other: str = "logloss_other") -> pd.DataFrame:
+    """The paired t-test (two-sided) of own β* against ¬β* over subjects (:data:`COMPARE_TEST`).
+
+    Args:
+        table: ``betas_compare.csv`` (one row per subject).
+        own / other: its own-β* and ¬β* log-loss columns.
+
+    Returns:
+        One row of :func:`sa_cli.stats.posthoc.pairwise_ttests` (levels ``own`` and ``other``; ``p_unc`` is
+        the two-sided p), ``test`` = :data:`COMPARE_TEST`.
+
+    Raises:
+        StatsError: fewer than two subjects with both values.
+    """
+    long = pd.concat([
+        pd.DataFrame({"subject": table["subject"], "beta": "own", "logloss": table[own]}),
+        pd.DataFrame({"subject": table["subject"], "beta": "other", "logloss": table[other]}),
+    ])
+    out = pairwise_ttests(long, "logloss", "beta", "subject", padjust="none")
+    out["test"] = COMPARE_TEST
+    return out
+
+
+def compare_test_record(table: pd.DataFrame | None) -> dict[str, Any] | None:
+    """:func:`compare_test` as a JSON-able record (None without a table or with fewer than two subjects)."""
+    from sa_cli.errors import StatsError
+
+    if table is None:
+        return None
+    try:
+        r = compare_test(table).iloc[0]
+    except StatsError:
+        return None
+    own, other = (r["mean_a"], r["mean_b"]) if r["a"] == "own" else (r["mean_b"], r["mean_a"])
+    return {"test": COMPARE_TEST, "n": int(r["n"]), "mean_own": float(own), "mean_other": float(other),
+            "t": float(r["t"]) * (1 if r["a"] == "own" else -1), "df": float(r["df"]), "p": float(r["p_unc"]),
+            "n_own_better": int((table["logloss_own"] < table["logloss_other"]).sum())}
 
 
 class FitBetaFailed(LogFormatError):
@@ -84,7 +127,7 @@ class FitBetaResult:
         return {
             "subjects": self.betas.to_dict(orient="records"),
             "compare": None if self.compare is None else self.compare.to_dict(orient="records"),
-            "test": None if self.test is None else dataclasses.asdict(self.test),
+            "test": compare_test_record(self.compare),
             "skipped": [{"subject": s, "reason": r} for s, r in self.skipped],
             "failures": [{"path": p, "message": m} for p, m in self.failures],
             "outputs": {k: str(v) for k, v in self.outputs.items()},
@@ -307,6 +350,8 @@ def run_fit_beta(
     workers: int = 1,
     executor: ExecutorConfig | None = None,
     topic_map: str = "sa",
+    goals_path: str | Path | None = None,
+    true_goal: str = "recorded",
     strict: bool = False,
     force: bool = False,
     config_path: str | Path | None = None,
@@ -326,6 +371,9 @@ def run_fit_beta(
         workers: processes for the fit.
         executor: where to fit instead (`sa_cli.parallel`).
         topic_map: topic map name or file for foreign recordings.
+        goals_path: goals TOML replacing the recordings' goals (as `sa infer replay --goals`).
+        true_goal: ``recorded`` or ``final`` (unlabelled steps get the goal nearest the trial's end, as
+            `sa infer replay --true-goal`).
         strict: raise `FitBetaFailed` (after writing) when any recording could not be read.
         force: overwrite existing outputs.
         config_path: the config file used (recorded in the manifest).
@@ -341,10 +389,16 @@ def run_fit_beta(
         FitBetaFailed: `strict` and a recording failed (a `LogFormatError`, exit code 2).
         SchemaError: nothing could be read or no subject fitted.
     """
+    from sa_cli.errors import ConfigError
+    from sa_cli.pipelines.replay import true_goal_from_final
     from sa_cli.replay import expand_paths, load_many
 
     cfg = cfg or InferenceConfig()
     rcfg = rcfg or RationalityConfig()
+    if true_goal not in ("recorded", "final"):
+        raise ConfigError(f"true_goal must be 'recorded' or 'final', got {true_goal!r}")
+    if goals_path is not None and not Path(goals_path).is_file():
+        raise ConfigError("goals file not found", goals_path)
     targets = output_paths(out, compare)
     for p in targets.values():
         check_writable(p, force)
@@ -354,7 +408,10 @@ def run_fit_beta(
     trials: list[Any] = []
     failures: list[tuple[str, str]] = []
     for i, f in enumerate(files):
-        got, bad = load_many([f], topic_map=topic_map, rate=cfg.rate, cache_dir=cache_dir, use_cache=use_cache)
+        got, bad = load_many([f], topic_map=topic_map, rate=cfg.rate, cache_dir=cache_dir, use_cache=use_cache,
+                             goals=goals_path)
+        if true_goal == "final":
+            got = [true_goal_from_final(tr) for tr in got]
         trials.extend(got)
         failures.extend(bad)
         if on_read is not None:
@@ -368,11 +425,11 @@ def run_fit_beta(
     write_table(result.curves, targets["curves"], force=force)
     if compare and result.compare is not None:
         write_table(result.compare, targets["compare"], force=force)
-    inputs = [*files] + ([config_path] if config_path else [])
+    inputs = [*files] + [p for p in (goals_path, config_path) if p]
     manifest = build_manifest(inputs, {"inference": cfg, "fit_beta": rcfg}, seed=rcfg.seed, extra={
         "subjects": list(result.fits), "skipped": [list(s) for s in result.skipped],
-        "failures": [list(f) for f in failures],
-        "test": None if result.test is None else dataclasses.asdict(result.test),
+        "failures": [list(f) for f in failures], "goals": str(goals_path) if goals_path else None,
+        "true_goal": true_goal, "test": compare_test_record(result.compare),
     })
     write_json(targets["manifest"], manifest, force=True)
     if failures and strict:

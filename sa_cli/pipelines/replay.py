@@ -33,6 +33,7 @@ from sa_cli.algorithms.inference import (
 from sa_cli.config import build_config
 from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import check_writable, incomplete_studies, run_directory, write_json, write_manifest, write_table
+from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_label_names
 
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
 
@@ -136,7 +137,6 @@ def trial_rows(trials: Sequence[Any], betas: np.ndarray, rate: float) -> pd.Data
     for tr, beta in zip(trials, betas, strict=True):
         t = np.asarray(tr.t)
         duration = float(t[-1] - t[0]) if t.size else 0.0
-        reached = [e.t for e in tr.events if e.kind == "goal_reached"]
         if tr.alpha is not None and t.size:
             dt = np.diff(t, append=t[-1] + 1.0 / rate)
             assisted = float(np.sum(dt[np.asarray(tr.alpha) > 0]))
@@ -149,9 +149,8 @@ def trial_rows(trials: Sequence[Any], betas: np.ndarray, rate: float) -> pd.Data
             "stage": info.stage, "assistance": info.assistance, "change_of_intent": bool(info.change_of_intent),
             "n_goals": int(tr.goals.shape[0]), "goal_names": json.dumps(list(tr.goal_names)),
             "n_steps": int(t.size), "duration_s": duration,
-            "completion_time_s": float(min(reached)) if reached else duration,
-            "mode_switches": int(np.count_nonzero(np.diff(np.asarray(tr.mode)))),
-            "path_length_m": float(np.linalg.norm(np.diff(np.asarray(tr.x), axis=0), axis=1).sum()),
+            "completion_time_s": completion_time(tr), "mode_switches": mode_switches(tr.mode),
+            "path_length_m": path_length(tr.x),
             "time_assisted_s": assisted, "beta": float(beta),
         })
     return pd.DataFrame(rows)
@@ -176,11 +175,7 @@ def method_tables(
     else:
         p_true = np.full(b_idx.size, np.nan)
         logloss = np.full(b_idx.size, np.nan)
-    confident = conf > cfg.confidence_threshold
-    label = np.where(
-        true_goal < 0, "unknown",
-        np.where(~confident, "uncertain", np.where(pred == true_goal, "correct_confident", "incorrect_confident")),
-    )
+    label = step_label_names(true_goal, pred, conf, cfg.confidence_threshold)
     predictions = pd.DataFrame({
         "trial_id": ids[b_idx], "method": name, "step": k_idx.astype(np.int64), "t": t, "frac": frac,
         "true_goal": true_goal.astype(np.int64), "pred_goal": pred.astype(np.int64), "confidence": conf,

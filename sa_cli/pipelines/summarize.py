@@ -16,37 +16,31 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sa_cli.config import StatsConfig, build_config
 from sa_cli.errors import SchemaError, StatsError
 from sa_cli.outputs import check_writable, require_complete, write_json, write_table
+from sa_cli.pipelines.findings import ALPHA, CLAIMS, FINDING_COLUMNS, check_findings, omnibus_p
+from sa_cli.pipelines.fit_beta import compare_test
 from sa_cli.stats.anova import anova_by
 from sa_cli.stats.metrics import (
     CONFIDENCE_THRESHOLD,
     N_BINS,
-    NON_PROBABILISTIC,
+    assistance_label,
     assistance_means,
     binned_metrics,
     load_run,
     subject_means,
     trial_metrics,
 )
-from sa_cli.stats.posthoc import pairwise_ttests, stars, welch_ttest
+from sa_cli.stats.posthoc import pairwise_ttests, welch_ttest
 from sa_cli.stats.subjective import likert_summary, likert_wilcoxon
 
 SCENARIO = ["group", "interface", "change_of_intent"]
 METHOD_ORDER = ["amnesic", "memory", "rbii1", "rbii2"]
-ALPHA = 0.05
 
-#: Findings of dissertation ch. 6 checked on every summarized run (id, text).
-FINDINGS = [
-    ("F1", "Amnesic has the lowest correct & confident share"),
-    ("F2", "RBII-2 ahead of RBII-1 (correct & confident) on change-of-intent trials"),
-    ("F3", "Memory-based worse than RBII-2 on change-of-intent log-loss"),
-    ("F4", "A subject's own β* gives lower log-loss than other subjects' β* (¬β*)"),
-    ("F5", "Higher β* for joystick than for Sip-N-Puff users"),
-    ("F6", "Shared autonomy lowers completion time and mode switches versus teleoperation"),
-    ("F7", "RBII-2 lowers completion time and mode switches more than RBII-1"),
-]
-FINDING_COLUMNS = ["id", "finding", "status", "test", "p", "stars", "detail"]
+#: The dissertation's chapter-6 claims checked on every summarized run (id, text): see
+#: `sa_cli.pipelines.findings.CLAIMS` for their scopes and sources.
+FINDINGS = [(c.id, c.text) for c in CLAIMS]
 
 
 @dataclass
@@ -101,9 +95,11 @@ def summarize_run(
     likert: str | Path | None = None,
     betas: str | Path | None = None,
     betas_compare: str | Path | None = None,
-    threshold: float = CONFIDENCE_THRESHOLD,
+    threshold: float | None = None,
     n_bins: int = N_BINS,
     posthoc: str = "bonferroni",
+    stats_config: StatsConfig | None = None,
+    config_path: str | Path | None = None,
     force: bool = False,
     on_progress: Callable[[str], None] | None = None,
 ) -> SummaryResult:
@@ -119,10 +115,19 @@ def summarize_run(
         likert: Likert answers (subject, group, interface, task, trial, stage, assistance, question, answer).
         betas: ``betas.csv`` of ``sa fit-beta``.
         betas_compare: ``betas_compare.csv`` of ``sa fit-beta --compare``.
-        threshold: confidence threshold C of the labels.
+        threshold: confidence threshold C of the labels (default: the run's
+            ``inference.confidence_threshold`` from its manifest, so labels agree with `sa infer replay`).
         n_bins: fraction-observed bins.
-        posthoc: ``bonferroni`` or ``holm``.
+        posthoc: ``bonferroni`` or ``holm`` (the tables in RUN/stats; the findings always use Bonferroni,
+            as the source).
+        stats_config: ``[stats]`` options (which trials the inference statistics use); default from
+            ``config_path`` or the dissertation's (stage-one teleoperation).
+        config_path: a TOML file whose ``[stats]`` table gives ``stats_config``.
         force: overwrite existing tables.
+
+    Analyses the run's design cannot support (one assistance level, no inference trials, no β tables,
+    a scenario with one subject...) are skipped and listed in ``failures``; the findings they would
+    decide are "not tested" with the reason. Everything is computed before anything is written.
         on_progress: called with a short description before each stage.
 
     Returns:
@@ -145,29 +150,44 @@ def summarize_run(
     compare_path = _pick(betas_compare, *([betas_path.parent / f"{betas_path.stem}_compare.csv"] if betas_path else []),
                          run / "betas_compare.csv")
 
+    scfg = stats_config or build_config(StatsConfig, section="stats", path=config_path)
+    if threshold is None:
+        threshold = _run_threshold(run)
+    stages = {"inference_stages": scfg.inference_stages, "beta_stage": scfg.beta_stage}
+
     say("metrics")
-    tm = trial_metrics(trials, predictions, threshold)
-    bm = binned_metrics(trials, predictions, n_bins, threshold)
-    sm = subject_means(tm)
-    am = assistance_means(trials)
+    tm = trial_metrics(trials, predictions, threshold, **stages)
+    bm = binned_metrics(trials, predictions, n_bins, threshold, **stages)
+    sm = subject_means(tm, **stages)
+    am = assistance_means(trials, exclude_stages=(scfg.beta_stage,))
     metrics = {"trial_metrics": tm, "binned_metrics": bm, "subject_means": sm, "assistance_means": am}
+    inference_reason = assistance_reason = ""
+    if sm.empty:
+        present = ", ".join(sorted(map(str, trials["stage"].astype(str).unique()))) or "none"
+        inference_reason = (f"no inference trials: [stats] inference_stages = {list(scfg.inference_stages)} "
+                            f"but the stages in this run are: {present}")
+        res.failures.append(f"inference statistics skipped — {inference_reason}")
+    levels = sorted(map(str, am["assistance"].unique()))
+    if len(levels) < 2:
+        assistance_reason = (f"one assistance level in this run ({', '.join(levels) or 'none'}): Fig 6.10's "
+                             "comparisons need teleop and shared-autonomy trials")
+        res.failures.append(f"assistance statistics skipped — {assistance_reason}")
     lk = None
     if likert_path is not None:
         lk = _read_csv(likert_path, ["subject", "assistance", "question", "answer"])
         lk["subject"] = lk["subject"].astype(str)
-        from sa_cli.stats.metrics import assistance_label
-
         lk["assistance"] = assistance_label(lk.get("stage", pd.Series("", index=lk.index)), lk["assistance"])
         metrics["likert_summary"] = likert_summary(lk, by=["question", "assistance"])
-    for name, df in metrics.items():
-        for ext in ("csv", "parquet"):
-            res.tables[f"metrics/{name}.{ext}"] = write_table(df, run / "metrics" / f"{name}.{ext}", force=True)
+    human = _read_human(run)
 
     say("statistics")
     stats: dict[str, pd.DataFrame] = {}
-    stats.update(_inference_stats(sm, posthoc, res.failures))
-    stats.update(_assistance_stats(am, posthoc, res.failures))
-    bt = bc = None
+    if not sm.empty:
+        stats.update(_inference_stats(sm, posthoc, res.failures))
+    if not assistance_reason:
+        stats.update(_assistance_stats(am, posthoc, res.failures))
+    bt = bc = ct = None
+    compare_reason = "no betas_compare.csv (sa fit-beta --compare)"
     if betas_path is not None:
         bt = _read_csv(betas_path, ["subject", "interface", "beta"])
         if bt["interface"].nunique() == 2:
@@ -180,47 +200,106 @@ def summarize_run(
     if compare_path is not None and compare_path.exists():
         bc = _read_csv(compare_path, ["subject"])
         try:
-            stats["beta_compare_ttest"] = _beta_compare_test(bc)
+            ct = compare_test(bc, *_own_other_columns(bc))
+            stats["beta_compare_ttest"] = ct
         except StatsError as exc:
-            res.failures.append(f"own β* vs ¬β*: {exc.message}")
+            compare_reason = f"own β* vs ¬β*: {exc.message}"
+            res.failures.append(compare_reason)
     if lk is not None:
         stats["likert_wilcoxon"] = likert_wilcoxon(lk, padjust=posthoc)  # type: ignore[arg-type]
-    res.findings = check_findings(sm, am, bt, bc)
+    res.findings = check_findings(
+        None if sm.empty else sm, None if assistance_reason else am, bt, ct, lk, human, tm,
+        inference_reason=inference_reason or "no inference trials",
+        assistance_reason=assistance_reason or "no teleop or shared-autonomy trials", compare_reason=compare_reason)
     stats["findings"] = res.findings
+
+    # everything is computed: write (a failure above leaves no half-written metrics/ or stats/)
+    for name, df in metrics.items():
+        for ext in ("csv", "parquet"):
+            res.tables[f"metrics/{name}.{ext}"] = write_table(df, run / "metrics" / f"{name}.{ext}", force=True)
     for name, df in stats.items():
         if df.columns.empty:
             continue  # an analysis that produced nothing (listed in failures)
         res.tables[f"stats/{name}.csv"] = write_table(df, run / "stats" / f"{name}.csv", force=True)
     res.tables["stats/summary.json"] = write_json(run / "stats" / "summary.json", {
         "inputs": {"likert": likert_path, "betas": betas_path, "betas_compare": compare_path},
-        "threshold": threshold, "n_bins": n_bins, "posthoc": posthoc, "failures": res.failures,
-        "findings": json.loads(res.findings.to_json(orient="records")),
+        "threshold": threshold, "n_bins": n_bins, "posthoc": posthoc,
+        "stats": {"inference_stages": list(scfg.inference_stages), "beta_stage": scfg.beta_stage},
+        "failures": res.failures, "findings": json.loads(res.findings.to_json(orient="records")),
     }, force=True)
     return res
+
+
+def _run_threshold(run: Path) -> float:
+    """The confidence threshold the run was replayed with (its manifest), else the default."""
+    try:
+        manifest = json.loads((run / "manifest.json").read_text())
+        value = manifest["config"]["inference"]["confidence_threshold"]
+        return float(value)
+    except (OSError, ValueError, KeyError, TypeError):
+        return CONFIDENCE_THRESHOLD
+
+
+def _read_human(run: Path) -> pd.DataFrame | None:
+    """RUN/metrics/human_inference (observers' predictions, written by `sa infer replay`), if any."""
+    for path in (run / "metrics" / "human_inference.parquet", run / "metrics" / "human_inference.csv"):
+        if path.exists():
+            try:
+                return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
+            except Exception as exc:  # pyarrow and pandas raise several kinds
+                raise SchemaError(f"not a readable table: {exc}", path) from None
+    return None
+
+
+def _with_omnibus(ph: pd.DataFrame, aov: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """Post-hoc rows with the omnibus p of their scenario and whether it is significant."""
+    if aov.empty:
+        return ph.assign(omnibus_p=np.nan, omnibus_significant=False)
+    om = aov[[*keys, "dv"]].copy()
+    om["omnibus_p"] = [omnibus_p(aov.iloc[[i]]) for i in range(len(aov))]
+    out = ph.merge(om, on=[*keys, "dv"], how="left")
+    out["omnibus_significant"] = out["omnibus_p"] < ALPHA
+    return out
+
+
+def _scenario_posthoc(d: pd.DataFrame, keys: list[str], dv: str, within: str, posthoc: str) -> list[pd.DataFrame]:
+    posts = []
+    for key, part in d.dropna(subset=[dv]).groupby(keys, observed=True, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        if part[within].nunique() < 2:
+            continue
+        try:
+            ph = pairwise_ttests(part, dv, within, "subject", padjust=posthoc)  # type: ignore[arg-type]
+        except StatsError:
+            continue
+        for col, val in zip(keys, key, strict=True):
+            ph[col] = val
+        posts.append(ph.assign(dv=dv))
+    return posts
 
 
 def _inference_stats(sm: pd.DataFrame, posthoc: str, failures: list[str]) -> dict[str, pd.DataFrame]:
     """Per-scenario RM ANOVA (method within subject) + post-hoc, for both inference measures."""
     anovas, posts, mixed = [], [], []
     for dv in ("pct_correct_confident", "mean_logloss"):
-        d = sm if dv != "mean_logloss" else sm[~sm["method"].isin(NON_PROBABILISTIC)]
+        d = sm.dropna(subset=[dv]) if dv == "mean_logloss" else sm
+        if d.empty or d["method"].nunique() < 2:
+            failures.append(f"{dv}: fewer than two methods with values")
+            continue
         table, fails = anova_by(d, SCENARIO, dv, "method", "subject")
         failures += [f"{dv} {dict(zip(SCENARIO, k, strict=True))}: {m}" for k, m in fails]
-        anovas.append(table.assign(dv=dv))
-        for key, part in d.groupby(SCENARIO, observed=True, sort=True):
-            try:
-                ph = pairwise_ttests(part, dv, "method", "subject", padjust=posthoc)  # type: ignore[arg-type]
-            except StatsError:
-                continue
-            for col, val in zip(SCENARIO, key, strict=True):
-                ph[col] = val
-            posts.append(ph.assign(dv=dv))
+        table = table.assign(dv=dv)
+        anovas.append(table)
+        posts += [_with_omnibus(ph, table, SCENARIO) for ph in _scenario_posthoc(d, SCENARIO, dv, "method", posthoc)]
         if d["interface"].nunique() >= 2:
             table, fails = anova_by(d, ["group", "change_of_intent"], dv, "method", "subject", between="interface")
             failures += [f"mixed {dv}: {m}" for _, m in fails]
             mixed.append(table.assign(dv=dv))
-    out = {"inference_anova": _front(pd.concat(anovas, ignore_index=True)),
-           "inference_posthoc": _front(pd.concat(posts, ignore_index=True)) if posts else pd.DataFrame()}
+    out = {}
+    if anovas:
+        out["inference_anova"] = _front(pd.concat(anovas, ignore_index=True))
+    if posts:
+        out["inference_posthoc"] = _front(pd.concat(posts, ignore_index=True))
     if mixed:
         out["inference_mixed_anova"] = _front(pd.concat(mixed, ignore_index=True))
     return out
@@ -229,20 +308,13 @@ def _inference_stats(sm: pd.DataFrame, posthoc: str, failures: list[str]) -> dic
 def _assistance_stats(am: pd.DataFrame, posthoc: str, failures: list[str]) -> dict[str, pd.DataFrame]:
     """Teleop vs RBII-1 vs RBII-2 (within subject) per group × interface: completion time, mode switches."""
     anovas, posts = [], []
+    keys = ["group", "interface"]
     for dv in ("completion_time_s", "mode_switches"):
-        if am["assistance"].nunique() < 2:
-            failures.append(f"{dv}: fewer than two assistance levels")
-            continue
-        table, fails = anova_by(am, ["group", "interface"], dv, "assistance", "subject")
-        failures += [f"{dv} {k}: {m}" for k, m in fails]
-        anovas.append(table.assign(dv=dv))
-        for key, part in am.groupby(["group", "interface"], observed=True, sort=True):
-            try:
-                ph = pairwise_ttests(part, dv, "assistance", "subject", padjust=posthoc)  # type: ignore[arg-type]
-            except StatsError:
-                continue
-            ph["group"], ph["interface"] = key
-            posts.append(ph.assign(dv=dv))
+        table, fails = anova_by(am, keys, dv, "assistance", "subject")
+        failures += [f"{dv} {dict(zip(keys, k, strict=True))}: {m}" for k, m in fails]
+        table = table.assign(dv=dv)
+        anovas.append(table)
+        posts += [_with_omnibus(ph, table, keys) for ph in _scenario_posthoc(am, keys, dv, "assistance", posthoc)]
     out = {}
     if anovas:
         out["assistance_anova"] = _front(pd.concat(anovas, ignore_index=True))
@@ -264,139 +336,3 @@ def _own_other_columns(bc: pd.DataFrame) -> tuple[str, str]:
     if own is None or other is None:
         raise SchemaError(f"betas_compare.csv: cannot find own/other log-loss columns in {list(bc.columns)}")
     return own, other
-
-
-def _beta_compare_test(bc: pd.DataFrame) -> pd.DataFrame:
-    own, other = _own_other_columns(bc)
-    long = pd.concat([
-        pd.DataFrame({"subject": bc["subject"], "beta": "own", "logloss": bc[own]}),
-        pd.DataFrame({"subject": bc["subject"], "beta": "other", "logloss": bc[other]}),
-    ])
-    return pairwise_ttests(long, "logloss", "beta", "subject", padjust="none")
-
-
-# ----------------------------------------------------------------------------------------------
-# findings
-
-
-def _status(direction: bool, p: float) -> str:
-    if not np.isfinite(p):
-        return "not tested"
-    if direction and p < ALPHA:
-        return "reproduced"
-    return "direction only (not significant)" if direction else "not reproduced"
-
-
-def _row(fid: str, status: str, test: str, p: float, detail: str) -> dict:
-    text = dict(FINDINGS)[fid]
-    return {"id": fid, "finding": text, "status": status, "test": test, "p": p, "stars": stars(p), "detail": detail}
-
-
-def _pair(ph: pd.DataFrame, a: str, b: str) -> pd.Series | None:
-    hit = ph[((ph["a"] == a) & (ph["b"] == b)) | ((ph["a"] == b) & (ph["b"] == a))]
-    return None if hit.empty else hit.iloc[0]
-
-
-def _mean_of(row: pd.Series, level: str) -> float:
-    return float(row["mean_a"] if row["a"] == level else row["mean_b"])
-
-
-def check_findings(sm: pd.DataFrame, am: pd.DataFrame, betas: pd.DataFrame | None,
-                   betas_compare: pd.DataFrame | None) -> pd.DataFrame:
-    """Test each dissertation finding of :data:`FINDINGS` on this run, honestly.
-
-    A finding is "reproduced" when the effect has the dissertation's direction and the named test
-    gives p < .05 (all of them, for compound findings: the largest p is reported); "partly reproduced
-    (k of n comparisons)" when only some comparisons of a compound finding hold; "direction only"
-    when the direction holds without significance; "not reproduced" otherwise; "not tested" when the
-    data for it are missing.
-
-    Args:
-        sm: subject means (:func:`sa_cli.stats.metrics.subject_means`).
-        am: assistance means (:func:`sa_cli.stats.metrics.assistance_means`).
-        betas: ``betas.csv`` or None.
-        betas_compare: ``betas_compare.csv`` or None.
-
-    Returns:
-        One row per finding, :data:`FINDING_COLUMNS`.
-    """
-    rows = []
-    # F1: pooled over scenarios: subject × method means
-    pooled = sm.groupby(["subject", "method"], as_index=False, observed=True)["pct_correct_confident"].mean()
-    try:
-        ph = pairwise_ttests(pooled, "pct_correct_confident", "method", "subject")
-        means = pooled.groupby("method")["pct_correct_confident"].mean()
-        others = [m for m in means.index if m != "amnesic"]
-        if "amnesic" not in means.index or not others:
-            raise StatsError("amnesic or other methods missing")
-        pairs = [_pair(ph, "amnesic", m) for m in others]
-        p = max(float(r["p_corr"]) for r in pairs if r is not None)
-        lowest = means.idxmin() == "amnesic"
-        rows.append(_row("F1", _status(lowest, p), "paired t-tests vs each method, Bonferroni over all pairs "
-                         "(subject means over all non-training trials)", p,
-                         "means %: " + ", ".join(f"{m} {v:.1f}" for m, v in means.items())))
-    except StatsError as exc:
-        rows.append(_row("F1", "not tested", "", np.nan, exc.message))
-    coi = sm[sm["change_of_intent"]]
-    for fid, dv, a, b, better in [("F2", "pct_correct_confident", "rbii2", "rbii1", "higher"),
-                                  ("F3", "mean_logloss", "memory", "rbii2", "higher")]:
-        d = coi.groupby(["subject", "method"], as_index=False, observed=True)[dv].mean().dropna(subset=[dv])
-        d = d[d["method"].isin([a, b])]
-        try:
-            r = pairwise_ttests(d, dv, "method", "subject", padjust="none").iloc[0]
-            ma, mb = _mean_of(r, a), _mean_of(r, b)
-            rows.append(_row(fid, _status(ma > mb if better == "higher" else ma < mb, float(r["p_unc"])),
-                             f"paired t-test {a} vs {b} on {dv}, change-of-intent trials", float(r["p_unc"]),
-                             f"{a} {ma:.3g} vs {b} {mb:.3g}, t({r['df']:.0f}) = {r['t']:.2f}, n = {r['n']}"))
-        except (StatsError, IndexError) as exc:
-            rows.append(_row(fid, "not tested", "", np.nan, getattr(exc, "message", str(exc))))
-    # F4
-    if betas_compare is not None:
-        try:
-            r = _beta_compare_test(betas_compare).iloc[0]
-            m_own, m_other = _mean_of(r, "own"), _mean_of(r, "other")
-            rows.append(_row("F4", _status(m_own < m_other, float(r["p_unc"])),
-                             "paired t-test of RBII-2 log-loss with own β* vs ¬β* (betas_compare.csv)",
-                             float(r["p_unc"]), f"own {m_own:.4g} vs other {m_other:.4g}, t({r['df']:.0f}) = "
-                             f"{r['t']:.2f}, n = {r['n']}"))
-        except (SchemaError, StatsError) as exc:
-            rows.append(_row("F4", "not tested", "", np.nan, exc.message))
-    else:
-        rows.append(_row("F4", "not tested", "", np.nan, "no betas_compare.csv"))
-    # F5
-    if betas is not None and {"joystick3", "snp"} <= set(betas["interface"]):
-        b = betas[betas["interface"].isin(["joystick3", "snp"])]
-        try:
-            r = welch_ttest(b, "beta", "interface").iloc[0]
-            mj, ms = _mean_of(r, "joystick3"), _mean_of(r, "snp")
-            rows.append(_row("F5", _status(mj > ms, float(r["p_unc"])), "Welch t-test of β* between interfaces",
-                             float(r["p_unc"]), f"joystick {mj:.3g} vs Sip-N-Puff {ms:.3g}, t({r['df']:.1f}) = "
-                             f"{r['t']:.2f}, n = {r['n_a']}+{r['n_b']}"))
-        except StatsError as exc:
-            rows.append(_row("F5", "not tested", "", np.nan, exc.message))
-    else:
-        rows.append(_row("F5", "not tested", "", np.nan, "no betas.csv with joystick3 and snp subjects"))
-    # F6, F7: pooled over groups and interfaces, subject × assistance means
-    for fid, pairs in [("F6", [("rbii1", "teleop"), ("rbii2", "teleop")]), ("F7", [("rbii2", "rbii1")])]:
-        try:
-            ps, ok, parts, held = [], True, [], 0
-            for dv in ("completion_time_s", "mode_switches"):
-                d = am[am["assistance"].isin(["teleop", "rbii1", "rbii2"])]
-                ph = pairwise_ttests(d, dv, "assistance", "subject")
-                for a, b in pairs:
-                    r = _pair(ph, a, b)
-                    if r is None:
-                        raise StatsError(f"no {a} or {b} trials")
-                    ma, mb = _mean_of(r, a), _mean_of(r, b)
-                    ok &= ma < mb
-                    ps.append(float(r["p_corr"]))
-                    held += int(ma < mb and float(r["p_corr"]) < ALPHA)
-                    parts.append(f"{dv} {a} {ma:.3g} vs {b} {mb:.3g} (p = {float(r['p_corr']):.2g})")
-            status = _status(ok, max(ps))
-            if status != "reproduced" and held:
-                status = f"partly reproduced ({held} of {len(ps)} comparisons)"
-            rows.append(_row(fid, status, "paired t-tests over subject means, Bonferroni over the "
-                             "three assistance pairs; largest p reported", max(ps), "; ".join(parts)))
-        except StatsError as exc:
-            rows.append(_row(fid, "not tested", "", np.nan, exc.message))
-    return pd.DataFrame(rows, columns=FINDING_COLUMNS)

@@ -11,9 +11,16 @@ computes
 * :func:`binned_metrics` — one row per trial × method × fraction-observed bin (10 bins of
   ``frac = t / duration``; the last bin includes frac = 1);
 * :func:`subject_means` — one row per subject × method × condition (group, interface,
-  change-of-intent), means over the trials, ready for :func:`sa_cli.stats.anova.rm_anova`;
+  change-of-intent), means over the **inference trials** (:func:`inference_mask`: the stages of
+  ``[stats] inference_stages``, by default stage-one teleoperation as in §6.6.3.1, never the β-training
+  trials), ready for :func:`sa_cli.stats.anova.rm_anova`;
 * :func:`assistance_means` — one row per subject × assistance (teleop / rbii1 / rbii2) of completion
   time and mode switches (Fig 6.10).
+
+It is also the one home of every per-trial metric definition, used by ``sa infer replay``, the
+simulator, ``sa robot counterfactual`` and the statistics alike: :func:`step_labels` (correct &
+confident, uncertain, incorrect & confident; threshold :data:`CONFIDENCE_THRESHOLD`),
+:func:`is_probabilistic`, :func:`completion_time`, :func:`mode_switches` and :func:`path_length`.
 
 Change-of-intent trials are scored against the piecewise true goal stored per step in
 ``predictions.true_goal``; steps with an unknown true goal (−1) are left out of the shares.
@@ -28,10 +35,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sa_cli.algorithms.inference.base import METHODS
+from sa_cli.algorithms.inference.config import InferenceConfig
 from sa_cli.errors import SchemaError
 
-#: Confidence threshold δ₁ of the "confident" label (eq. 6.6, §6.6).
-CONFIDENCE_THRESHOLD = 0.3
+#: Confidence threshold of the "confident" label (C > 0.3, §6.6). Its value is the default of the
+#: ``confidence_threshold`` option of `InferenceConfig` (the one place a user sets it), read here.
+CONFIDENCE_THRESHOLD: float = InferenceConfig.__dataclass_fields__["confidence_threshold"].default
 #: Number of fraction-observed bins (choice).
 N_BINS = 10
 
@@ -44,8 +54,105 @@ TRIAL_COLUMNS = [*TRIAL_KEYS, "n_steps", "duration_s", "completion_time_s", "mod
 SHARE_COLUMNS = ["pct_correct_confident", "pct_uncertain", "pct_incorrect_confident"]
 METRIC_COLUMNS = [*SHARE_COLUMNS, "mean_logloss", "time_to_stable_correct_s", "replay_time_alpha_s",
                   "completion_time_s", "mode_switches", "path_length_m", "time_assisted_s"]
-#: Methods whose output is a probability (log-loss defined).
-NON_PROBABILISTIC = frozenset({"amnesic"})
+#: Registered methods whose output is not a probability (no log-loss): from each method's
+#: ``probabilistic`` flag (`sa_cli.algorithms.inference`), not a list kept here.
+NON_PROBABILISTIC = frozenset(name for name, m in METHODS.items() if not m.probabilistic)
+#: Stage of the trials β* is fitted on (`RationalityConfig.stage`); never part of the inference statistics.
+BETA_STAGE = "training"
+
+
+# ----------------------------------------------------------------------------------------------
+# metric definitions (one each; used by replay, the simulator, the counterfactual and the statistics)
+
+
+def is_probabilistic(method: str, logloss: pd.Series | np.ndarray | None = None) -> bool:
+    """Whether a method's output is a probability over goals (log-loss defined).
+
+    Args:
+        method: method name.
+        logloss: the method's log-loss values, consulted only for a method this version does not know
+            (a run from another tool): probabilistic when any value is finite.
+
+    Returns:
+        The registered method's ``probabilistic`` flag, else whether ``logloss`` has a finite value.
+    """
+    if method in METHODS:
+        return bool(METHODS[method].probabilistic)
+    return logloss is not None and bool(np.isfinite(np.asarray(logloss, dtype=float)).any())
+
+
+def step_labels(true_goal: np.ndarray, pred_goal: np.ndarray, confidence: np.ndarray,
+                threshold: float = CONFIDENCE_THRESHOLD) -> dict[str, np.ndarray]:
+    """The per-step labels of §6.6 / Fig 6.5 (the one definition of "correct & confident").
+
+    A step is *confident* when C > ``threshold``; *correct* when g* equals the (piecewise) true goal;
+    steps with an unknown true goal (−1) carry no label.
+
+    Args:
+        true_goal: (N,) true goal index per step (−1 unknown).
+        pred_goal: (N,) predicted goal g*.
+        confidence: (N,) confidence C (eq. 6.6).
+        threshold: confidence threshold.
+
+    Returns:
+        Boolean arrays ``known``, ``correct``, ``confident``, ``correct_confident``, ``uncertain``,
+        ``incorrect_confident`` (the last three are mutually exclusive and cover the known steps).
+    """
+    tg = np.asarray(true_goal)
+    known = tg >= 0
+    correct = np.asarray(pred_goal) == tg
+    confident = np.asarray(confidence, dtype=float) > threshold
+    return {"known": known, "correct": correct, "confident": confident,
+            "correct_confident": known & correct & confident, "uncertain": known & ~confident,
+            "incorrect_confident": known & ~correct & confident}
+
+
+def step_label_names(true_goal: np.ndarray, pred_goal: np.ndarray, confidence: np.ndarray,
+                     threshold: float = CONFIDENCE_THRESHOLD) -> np.ndarray:
+    """:func:`step_labels` as one string per step: ``correct_confident``, ``uncertain``,
+    ``incorrect_confident`` or ``unknown`` (true goal unknown)."""
+    lab = step_labels(true_goal, pred_goal, confidence, threshold)
+    return np.where(~lab["known"], "unknown", np.where(lab["uncertain"], "uncertain", np.where(
+        lab["correct_confident"], "correct_confident", "incorrect_confident")))
+
+
+def goal_reached_time(trial: object) -> float | None:
+    """Seconds from the trial's first step to its first ``goal_reached`` event, or None without one."""
+    reached = [float(e.t) for e in getattr(trial, "events", ()) if e.kind == "goal_reached"]
+    if not reached:
+        return None
+    t = np.asarray(trial.t)  # type: ignore[attr-defined]
+    return min(reached) - (float(t[0]) if t.size else 0.0)
+
+
+def completion_time(trial: object) -> float:
+    """Completion time (s, §6.6): from the first step to the first ``goal_reached`` event, or the trial's
+    duration (first to last step) when it never reports one."""
+    reached = goal_reached_time(trial)
+    if reached is not None:
+        return reached
+    t = np.asarray(trial.t)  # type: ignore[attr-defined]
+    return float(t[-1] - t[0]) if t.size else 0.0
+
+
+def mode_switches(mode: np.ndarray) -> int:
+    """Number of mode changes between consecutive steps."""
+    m = np.asarray(mode)
+    return int(np.count_nonzero(np.diff(m))) if m.size > 1 else 0
+
+
+def path_length(x: np.ndarray) -> float:
+    """Travelled end-effector path length (m): sum of the distances between consecutive positions."""
+    x = np.asarray(x, dtype=float)
+    return float(np.linalg.norm(np.diff(x, axis=0), axis=1).sum()) if len(x) > 1 else 0.0
+
+
+def inference_mask(stage: pd.Series, inference_stages: Sequence[str] = ("teleop",),
+                   beta_stage: str = BETA_STAGE) -> pd.Series:
+    """Which trials the inference statistics use (§6.6.3.1, Fig 6.6–6.8): stage in ``inference_stages``
+    (default stage-one teleoperation, "without autonomy assistance") and never the β-training stage."""
+    s = stage.astype(str)
+    return s.isin([str(x) for x in inference_stages]) & (s != beta_stage)
 
 
 def _read(path: Path, columns: Sequence[str]) -> pd.DataFrame:
@@ -90,16 +197,16 @@ def label_steps(predictions: pd.DataFrame, threshold: float = CONFIDENCE_THRESHO
         threshold: confidence above which a prediction counts as confident (C > threshold).
 
     Returns:
-        A copy with the added columns (correct & confident ⇔ g* = true goal and C > threshold;
-        uncertain ⇔ C ≤ threshold; incorrect & confident ⇔ g* ≠ true goal and C > threshold).
+        A copy with the added columns of :func:`step_labels` (``is_correct_confident``, ``is_uncertain``,
+        ``is_incorrect_confident`` for the three labels).
     """
     p = predictions.copy()
-    p["known"] = p["true_goal"].to_numpy() >= 0
-    p["correct"] = p["pred_goal"].to_numpy() == p["true_goal"].to_numpy()
-    p["confident"] = p["confidence"].to_numpy(float) > threshold
-    p["is_correct_confident"] = p["known"] & p["correct"] & p["confident"]
-    p["is_uncertain"] = p["known"] & ~p["confident"]
-    p["is_incorrect_confident"] = p["known"] & ~p["correct"] & p["confident"]
+    lab = step_labels(p["true_goal"].to_numpy(), p["pred_goal"].to_numpy(), p["confidence"].to_numpy(float),
+                      threshold)
+    for name in ("known", "correct", "confident"):
+        p[name] = lab[name]
+    for name in ("correct_confident", "uncertain", "incorrect_confident"):
+        p[f"is_{name}"] = lab[name]
     return p
 
 
@@ -145,17 +252,26 @@ def _time_to_stable_correct(p: pd.DataFrame) -> pd.Series:
     return pd.Series(value, index=index)
 
 
+def _probabilistic_column(table: pd.DataFrame) -> pd.Series:
+    flags = {m: is_probabilistic(m, part["mean_logloss"]) for m, part in table.groupby("method", observed=True)}
+    return table["method"].map(flags).astype(bool)
+
+
 def trial_metrics(trials: pd.DataFrame, predictions: pd.DataFrame,
-                  threshold: float = CONFIDENCE_THRESHOLD) -> pd.DataFrame:
+                  threshold: float = CONFIDENCE_THRESHOLD, inference_stages: Sequence[str] = ("teleop",),
+                  beta_stage: str = BETA_STAGE) -> pd.DataFrame:
     """One row per trial × method (columns in docs/outputs.md, ``metrics/trial_metrics``).
 
     Args:
         trials: ``trials.parquet``.
         predictions: ``predictions.parquet``.
         threshold: confidence threshold of the labels.
+        inference_stages / beta_stage: which trials the inference statistics use (column ``inference``,
+            :func:`inference_mask`).
 
     Returns:
-        The trial keys, ``method``, ``probabilistic``, ``n_steps``, ``n_known`` and :data:`METRIC_COLUMNS`.
+        The trial keys, ``method``, ``probabilistic``, ``inference``, ``n_steps``, ``n_known`` and
+        :data:`METRIC_COLUMNS`.
     """
     p = label_steps(predictions.sort_values(["trial_id", "method", "step"], kind="mergesort"), threshold)
     keys = ["trial_id", "method"]
@@ -166,17 +282,20 @@ def trial_metrics(trials: pd.DataFrame, predictions: pd.DataFrame,
     out["replay_time_alpha_s"] = p.assign(w=np.where(assisted, p["dt"], 0.0)).groupby(
         keys, observed=True, sort=True)["w"].sum()
     out = out.reset_index()
-    out["probabilistic"] = ~out["method"].isin(NON_PROBABILISTIC)
+    out["probabilistic"] = _probabilistic_column(out)
     out.loc[~out["probabilistic"], "mean_logloss"] = np.nan
     trial_cols = [c for c in TRIAL_COLUMNS if c not in ("n_steps",)]
     merged = trials[trial_cols].merge(out, on="trial_id", how="inner", validate="one_to_many")
-    cols = [*TRIAL_KEYS, "method", "probabilistic", "n_steps", "n_known", "duration_s", *METRIC_COLUMNS]
+    merged["inference"] = inference_mask(merged["stage"], inference_stages, beta_stage).to_numpy()
+    cols = [*TRIAL_KEYS, "method", "probabilistic", "inference", "n_steps", "n_known", "duration_s",
+            *METRIC_COLUMNS]
     return merged[cols].sort_values(["subject", "task", "trial", "trial_id", "method"], kind="mergesort",
                                     ignore_index=True)
 
 
 def binned_metrics(trials: pd.DataFrame, predictions: pd.DataFrame, n_bins: int = N_BINS,
-                   threshold: float = CONFIDENCE_THRESHOLD) -> pd.DataFrame:
+                   threshold: float = CONFIDENCE_THRESHOLD, inference_stages: Sequence[str] = ("teleop",),
+                   beta_stage: str = BETA_STAGE) -> pd.DataFrame:
     """One row per trial × method × fraction-observed bin (Fig 6.6, 6.7).
 
     Args:
@@ -184,10 +303,12 @@ def binned_metrics(trials: pd.DataFrame, predictions: pd.DataFrame, n_bins: int 
         predictions: ``predictions.parquet``.
         n_bins: number of equal bins of ``frac`` on [0, 1].
         threshold: confidence threshold of the labels.
+        inference_stages / beta_stage: as in :func:`trial_metrics` (column ``inference``; the figures
+            draw only those trials).
 
     Returns:
-        Trial keys, ``method``, ``bin`` (0..n_bins−1), ``frac_low``, ``frac_high``, ``frac_mid``,
-        ``n_steps``, ``n_known``, the three shares (%) and ``mean_logloss`` (NaN for Amnesic).
+        Trial keys, ``method``, ``inference``, ``bin`` (0..n_bins−1), ``frac_low``, ``frac_high``,
+        ``frac_mid``, ``n_steps``, ``n_known``, the three shares (%) and ``mean_logloss`` (NaN for Amnesic).
     """
     p = label_steps(predictions, threshold)
     frac = np.clip(p["frac"].to_numpy(float), 0.0, 1.0)
@@ -196,29 +317,33 @@ def binned_metrics(trials: pd.DataFrame, predictions: pd.DataFrame, n_bins: int 
     out["frac_low"] = out["bin"] / n_bins
     out["frac_high"] = (out["bin"] + 1) / n_bins
     out["frac_mid"] = (out["bin"] + 0.5) / n_bins
-    out.loc[out["method"].isin(NON_PROBABILISTIC), "mean_logloss"] = np.nan
+    out.loc[~_probabilistic_column(out), "mean_logloss"] = np.nan
     merged = trials[TRIAL_KEYS].merge(out, on="trial_id", how="inner")
-    cols = [*TRIAL_KEYS, "method", "bin", "frac_low", "frac_high", "frac_mid", "n_steps", "n_known",
+    merged["inference"] = inference_mask(merged["stage"], inference_stages, beta_stage).to_numpy()
+    cols = [*TRIAL_KEYS, "method", "inference", "bin", "frac_low", "frac_high", "frac_mid", "n_steps", "n_known",
             *SHARE_COLUMNS, "mean_logloss"]
     return merged[cols].sort_values(["subject", "trial_id", "method", "bin"], kind="mergesort", ignore_index=True)
 
 
 def subject_means(
     trial_table: pd.DataFrame,
-    exclude_stages: Sequence[str] = ("training",),
+    inference_stages: Sequence[str] = ("teleop",),
     conditions: Sequence[str] = ("group", "interface", "change_of_intent"),
+    beta_stage: str = BETA_STAGE,
 ) -> pd.DataFrame:
-    """One row per subject × condition × method: means over trials (the ANOVA's input).
+    """One row per subject × condition × method: means over the inference trials (the ANOVA's input).
 
     Args:
         trial_table: output of :func:`trial_metrics`.
-        exclude_stages: stages left out (training trials fit β, so scoring them would be in-sample).
+        inference_stages: stages whose trials are scored (default stage-one teleoperation, §6.6.3.1);
+            the β-training stage is always left out (β* was fitted on it: scoring it would be in-sample).
         conditions: the scenario columns kept.
+        beta_stage: the stage β* is fitted on.
 
     Returns:
         ``subject``, the ``conditions``, ``method``, ``n_trials`` and the mean of every metric column.
     """
-    t = trial_table[~trial_table["stage"].isin(list(exclude_stages))]
+    t = trial_table[inference_mask(trial_table["stage"], inference_stages, beta_stage)]
     keys = ["subject", *conditions, "method"]
     g = t.groupby(keys, observed=True, sort=True)
     out = g[METRIC_COLUMNS].mean()
