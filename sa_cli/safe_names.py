@@ -15,7 +15,7 @@ import hashlib
 from pathlib import Path
 from urllib.parse import unquote_to_bytes
 
-from sa_cli.errors import ConfigError
+from sa_cli.errors import ConfigError, SaError
 
 MAX_COMPONENT = 200  # bytes: leaves room for suffixes (".mcap", "_00012.png", ".tmp") under 255
 _SAFE = frozenset(b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-.")
@@ -59,7 +59,13 @@ def name_from_component(component: str) -> str:
     return unquote_to_bytes(component).decode("utf-8", "surrogatepass")
 
 
-def confined(base: str | Path, relative: str | Path, what: str, source: str | Path | None = None) -> Path:
+def confined(
+    base: str | Path,
+    relative: str | Path,
+    what: str,
+    source: str | Path | None = None,
+    error: type[SaError] = ConfigError,
+) -> Path:
     """`base / relative`, refused when it resolves outside `base` (``..``, absolute paths, symlinks).
 
     Args:
@@ -67,16 +73,17 @@ def confined(base: str | Path, relative: str | Path, what: str, source: str | Pa
         relative: the path as written in the input.
         what: what the path is, for the message ("storage file", "goals file").
         source: the file that named the path (for the message; default `base`).
+        error: the `SaError` subclass raised (`ConfigError`; `LogFormatError` for a recording's own files).
 
     Raises:
-        ConfigError: the path leaves `base` or holds a NUL byte.
+        ConfigError (or `error`): the path leaves `base` or holds a NUL byte.
     """
     text = str(relative)
     where = source if source is not None else base
     if "\0" in text:
-        raise ConfigError(f"{what} {text!r} holds a NUL byte", where)
+        raise error(f"{what} {text!r} holds a NUL byte", where)
     root = Path(base).resolve()
     target = (root / text).resolve()
     if target != root and root not in target.parents:
-        raise ConfigError(f"{what} {text!r} points outside {root}", where)
+        raise error(f"{what} {text!r} points outside {root}", where)
     return target

@@ -10,16 +10,17 @@ summary (crashed recorders, exotic layouts such as ``-ch-chx-mx``) are read reco
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 import warnings
 import zlib
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from sa_cli.errors import LogFormatError
+from sa_cli.errors import ConfigError, LogFormatError
 
 MAGIC = b"\x89MCAP0\r\n"
 _CHUNK_BYTES = 4 << 20
@@ -290,18 +291,89 @@ class _NoFastPath(Exception):
     pass
 
 
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        import zstandard
+DEFAULT_MAX_CHUNK_BYTES = 1 << 30  # 1 GiB; override with the environment variable SA_MAX_CHUNK_BYTES
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
 
-        return lz4.frame.decompress(data)
-    raise LogFormatError(f"unsupported chunk compression {compression!r}")
+def max_chunk_bytes() -> int:
+    """The cap on one chunk's decompressed size (bytes): ``$SA_MAX_CHUNK_BYTES`` or 1 GiB.
+
+    Raises:
+        ConfigError: the variable is not a positive integer.
+    """
+    import math
+    import os
+
+    text = os.environ.get("SA_MAX_CHUNK_BYTES", "").strip()
+    if not text:
+        return DEFAULT_MAX_CHUNK_BYTES
+    try:
+        number = float(text)
+    except ValueError:
+        number = 0.0
+    value = int(number) if math.isfinite(number) else 0
+    if value <= 0:
+        raise ConfigError(f"SA_MAX_CHUNK_BYTES must be a positive number of bytes, got {text!r}")
+    return value
+
+
+def bounded_decompress(compression: str, data: bytes, size: int, path: str | Path, where: str) -> bytes:
+    """Decompress one chunk that declares `size` decompressed bytes, never producing more than that.
+
+    The output is bounded by the declared size (streaming decompressors asked for at most ``size + 1``
+    bytes) and the declared size by `max_chunk_bytes`, so a corrupt or hostile chunk (a "zip bomb", a
+    size field claiming gigabytes) is an error naming the file instead of exhausting memory.
+
+    Args:
+        compression: ``""``/``none``, ``zstd``, ``lz4`` (frame) or ``bz2``.
+        data: the compressed bytes.
+        size: the decompressed size the record declares.
+        path / where: the file and the record ("chunk at byte 123"), for the message.
+
+    Raises:
+        LogFormatError: the declared size is above the cap, the data do not decompress, or they
+            decompress to another size than declared.
+    """
+    cap = max_chunk_bytes()
+    if size > cap:
+        raise LogFormatError(
+            f"{where} declares {size:,} bytes decompressed, above the cap of {cap:,} (corrupt, or raise "
+            "SA_MAX_CHUNK_BYTES)",
+            path,
+        )
+    if compression in ("", "none"):
+        out = bytes(data)
+    else:
+        try:
+            if compression == "zstd":
+                import io
+
+                import zstandard
+
+                with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data), read_across_frames=True) as r:
+                    out = r.read(size + 1)
+            elif compression == "lz4":
+                import lz4.frame
+
+                out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+            elif compression == "bz2":
+                import bz2
+
+                out = bz2.BZ2Decompressor().decompress(data, max_length=size + 1)
+            else:
+                raise LogFormatError(f"{where}: unsupported compression {compression!r}", path)
+        except LogFormatError:
+            raise
+        except Exception as exc:  # zstd/lz4/bz2 errors: corrupt data
+            text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise LogFormatError(f"corrupt {compression} {where}: {text}", path) from None
+    if len(out) != size:
+        more = "more than" if len(out) > size else f"{len(out):,} bytes, not"
+        raise LogFormatError(f"{where} decompresses to {more} the {size:,} bytes it declares (corrupt)", path)
+    return out
+
+
+def _decompress(compression: str, data: bytes, size: int, path: str | Path = "", where: str = "chunk") -> bytes:
+    return bounded_decompress(compression, data, size, path, where)
 
 
 class _Buf:
@@ -373,13 +445,19 @@ def read_mcap(path: str | Path, topics: set[str] | None = None) -> tuple[list[Ra
     if not raw.startswith(MAGIC):
         raise LogFormatError("not an MCAP file (bad magic bytes)", path)
     try:
-        return _read_fast(raw, path, topics), []
-    except _NoFastPath:
-        return _read_stream(raw, path, topics)
-    except LogFormatError:
+        try:
+            return _read_fast(raw, path, topics), []
+        except _NoFastPath:
+            return _read_stream(raw, path, topics)
+        except LogFormatError:
+            raise
+        except (struct.error, IndexError, ValueError, KeyError, UnicodeDecodeError, OverflowError, TypeError):
+            return _read_stream(raw, path, topics)
+    except (LogFormatError, ConfigError):
         raise
-    except (struct.error, IndexError, ValueError, KeyError, UnicodeDecodeError):
-        return _read_stream(raw, path, topics)
+    except Exception as exc:  # whatever else a damaged file makes the readers raise: the file's problem
+        text = str(exc).splitlines()[0] if str(exc) else ""
+        raise LogFormatError(f"corrupt MCAP file ({type(exc).__name__}{': ' + text if text else ''})", path) from None
 
 
 def _read_fast(raw: bytes, path: Path, want: set[str] | None) -> list[RawTopic]:
@@ -456,14 +534,7 @@ def _read_fast(raw: bytes, path: Path, want: set[str] | None) -> list[RawTopic]:
         cdata = raw[cb.p : cb.p + rlen]
         if len(cdata) != rlen or comp2 != comp:
             raise _NoFastPath
-        try:
-            records = _decompress(comp, cdata, usize2)
-        except LogFormatError:
-            raise
-        except Exception as exc:  # zstd/lz4 errors
-            raise LogFormatError(f"corrupt {comp} chunk at byte {cstart}: {exc}", path) from None
-        if len(records) != usize2:
-            raise LogFormatError(f"chunk at byte {cstart} decompresses to the wrong size", path)
+        records = _decompress(comp, cdata, usize2, path, f"chunk at byte {cstart}")
         if crc and zlib.crc32(records) != crc:
             raise LogFormatError(f"chunk at byte {cstart}: CRC mismatch (file is corrupt)", path)
         rec = np.frombuffer(records, np.uint8)
@@ -483,13 +554,13 @@ def _read_fast(raw: bytes, path: Path, want: set[str] | None) -> list[RawTopic]:
             nbytes = mb.u32()
             pairs = np.frombuffer(raw, "<u8", nbytes // 8, mb.p).reshape(-1, 2)
             off = pairs[:, 1].astype(np.int64)
-            if off.size and (off.max() + 31 > len(records)):
+            if off.size and (off.min() < 0 or off.max() + 31 > len(records)):
                 raise _NoFastPath
             head = rec[off[:, None] + np.arange(31)].copy().view(_MSG_HDR).reshape(-1)
             if np.any(head["op"] != OP_MESSAGE) or np.any(head["channel"] != cid):
                 raise _NoFastPath
             plen = head["len"].astype(np.int64) - 22
-            if np.any(off + 31 + plen > len(records)):
+            if np.any(plen < 0) or np.any(off + 31 + plen > len(records)):
                 raise _NoFastPath
             per[cid].append((head["log"].astype(np.int64), off + 31, plen, records))  # type: ignore[arg-type]
     out = []
@@ -543,8 +614,8 @@ def _read_stream(raw: bytes, path: Path, want: set[str] | None) -> tuple[list[Ra
     import io
 
     from mcap import exceptions as mx
-    from mcap.records import Channel, Message, Schema, Statistics
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Chunk, Message, Schema, Statistics
+    from mcap.stream_reader import StreamReader, breakup_chunk
 
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -552,9 +623,21 @@ def _read_stream(raw: bytes, path: Path, want: set[str] | None) -> tuple[list[Ra
     declared: dict[int, int] | None = None
     problems: list[str] = []
     n = 0
-    try:
-        reader = StreamReader(io.BytesIO(raw), validate_crcs=True, record_size_limit=len(raw) + 1)
+    def records() -> Iterator[object]:
+        # chunks are emitted whole and decompressed here, bounded by their declared size (`bounded_decompress`)
+        reader = StreamReader(io.BytesIO(raw), validate_crcs=True, record_size_limit=len(raw) + 1, emit_chunks=True)
         for record in reader.records:
+            if isinstance(record, Chunk):
+                where = f"chunk ending near byte {reader._stream.count}"
+                data = _decompress(record.compression, record.data, record.uncompressed_size, path, where)
+                if record.uncompressed_crc and zlib.crc32(data) != record.uncompressed_crc:
+                    raise LogFormatError(f"{where}: CRC mismatch (file is corrupt)", path)
+                yield from breakup_chunk(dataclasses.replace(record, compression="", data=data))
+            else:
+                yield record
+
+    try:
+        for record in records():
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
@@ -577,6 +660,8 @@ def _read_stream(raw: bytes, path: Path, want: set[str] | None) -> tuple[list[Ra
         raise LogFormatError("record length exceeds the file size (corrupt record header)", path) from None
     except mx.McapError as exc:
         raise LogFormatError(f"corrupt MCAP file: {exc}", path) from None
+    except LogFormatError:
+        raise
     except Exception as exc:  # zstd / lz4 / CRC errors raised by the streaming reader
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise LogFormatError(f"corrupt MCAP file: {text}", path) from None

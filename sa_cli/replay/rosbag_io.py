@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from sa_cli.errors import LogFormatError
+from sa_cli.errors import LogFormatError, SaError
 from sa_cli.outputs import check_writable
 from sa_cli.replay.mcap_io import RawTopic
 from sa_cli.replay.msgs import md5sum, msgdef, normalize_type, typestore
+from sa_cli.safe_names import confined
 
 
 def _raw_topics(items: dict[str, list[tuple[int, bytes]]], meta: dict[str, dict[str, Any]]) -> list[RawTopic]:
@@ -50,8 +51,24 @@ def read_rosbag1(path: str | Path, topics: set[str] | None = None) -> tuple[list
             raise LogFormatError("not a ROS1 bag (missing '#ROSBAG V2.0' header)", path)
     items: dict[str, list[tuple[int, bytes]]] = {}
     meta: dict[str, dict[str, Any]] = {}
+    problems: list[str] = []
     try:
         with Reader(path) as reader:
+            _bound_chunks(reader, path)
+            # What the container declares: the chunk-info records' per-connection counts. The message
+            # index (what rosbags reads by) is checked against them, so a damaged index that loses a
+            # topic's messages is reported instead of yielding fewer (or none) in silence.
+            chunk_counts: dict[int, int] = {}
+            for ci in reader.chunk_infos:
+                for cid, n in ci.connection_counts.items():
+                    chunk_counts[cid] = chunk_counts.get(cid, 0) + int(n)
+            known = {c.id for c in reader.connections}
+            orphans = {cid: n for cid, n in chunk_counts.items() if cid not in known and n}
+            if orphans:
+                problems.append(
+                    f"chunk info lists {sum(orphans.values())} message(s) of connection id(s) "
+                    f"{', '.join(map(str, sorted(orphans)))} that no connection record declares (damaged index)"
+                )
             conns = [c for c in reader.connections if topics is None or c.topic in topics]
             for c in conns:
                 if c.topic not in meta:
@@ -63,14 +80,53 @@ def read_rosbag1(path: str | Path, topics: set[str] | None = None) -> tuple[list
                         "declared": 0,
                     }
                     items[c.topic] = []
-                meta[c.topic]["declared"] += int(c.msgcount)
+                indexed, declared = int(c.msgcount), chunk_counts.get(c.id, 0)
+                if indexed != declared:
+                    problems.append(
+                        f"{c.topic}: the message index lists {indexed} message(s), the chunk info {declared} "
+                        "(damaged index)"
+                    )
+                meta[c.topic]["declared"] += max(indexed, declared)
             for conn, ts, data in reader.messages(connections=conns):
                 items[conn.topic].append((ts, bytes(data)))
+    except SaError:
+        raise
     except ReaderError as exc:
-        raise LogFormatError(f"cannot read ROS1 bag: {exc}", path) from None
-    except (OSError, ValueError, KeyError) as exc:
-        raise LogFormatError(f"corrupt ROS1 bag: {exc}", path) from None
-    return _raw_topics(items, meta), []
+        raise LogFormatError(f"cannot read ROS1 bag: {_first_line(exc)}", path) from None
+    except Exception as exc:  # struct.error, AssertionError, KeyError...: whatever a damaged bag makes rosbags raise
+        raise LogFormatError(f"corrupt ROS1 bag ({type(exc).__name__}{_colon(exc)})", path) from None
+    return _raw_topics(items, meta), problems
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc)
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _colon(exc: BaseException) -> str:
+    text = str(exc)
+    return f": {text.splitlines()[0]}" if text else ""
+
+
+def _bound_chunks(reader: Any, path: Path) -> None:
+    """Make every chunk of an open rosbags ROS1 reader decompress bounded by the size its header declares."""
+    from rosbags.rosbag1.reader import Header, RecordType
+
+    from sa_cli.replay.mcap_io import bounded_decompress
+
+    for ci in reader.chunk_infos:
+        chunk = reader.chunks.get(ci.pos)
+        if chunk is None:
+            continue
+        reader.bio.seek(ci.pos)
+        header = Header.read(reader.bio, RecordType.CHUNK)
+        size, compression = header.get_uint32("size"), header.get_string("compression")
+        where = f"chunk at byte {ci.pos}"
+
+        def decompress(data: bytes, _c: str = compression, _n: int = size, _w: str = where) -> bytes:
+            return bounded_decompress(_c, data, _n, path, _w)
+
+        reader.chunks[ci.pos] = chunk._replace(decompressor=decompress)
 
 
 def _ros2_metadata(path: Path) -> dict[str, Any]:
@@ -79,10 +135,8 @@ def _ros2_metadata(path: Path) -> dict[str, Any]:
     Raises:
         LogFormatError: unreadable or incomplete metadata.yaml.
     """
-    from ruamel.yaml import YAML
-
     try:
-        doc = YAML(typ="safe").load((path / "metadata.yaml").read_text())
+        doc = load_yaml_plain((path / "metadata.yaml").read_bytes(), path / "metadata.yaml")
         info = doc["rosbag2_bagfile_information"]
         topics, qos, types = {}, {}, {}
         for t in info.get("topics_with_message_count", []) or []:
@@ -109,7 +163,52 @@ def _ros2_metadata(path: Path) -> dict[str, Any]:
         raise LogFormatError(f"unreadable metadata.yaml: {str(exc).splitlines()[0]}", path) from None
 
 
+MAX_YAML_BYTES = 16 << 20  # a metadata.yaml is a few KB; refuse anything this large before parsing
+
+
+def load_yaml_plain(text: str | bytes, where: str | Path) -> Any:
+    """Parse YAML that may not use anchors/aliases (no "billion laughs" expansion), size-capped.
+
+    Raises:
+        LogFormatError: aliases, too large, not UTF-8, or not YAML.
+    """
+    from ruamel.yaml import YAML
+    from ruamel.yaml.events import AliasEvent
+
+    if isinstance(text, bytes):
+        if len(text) > MAX_YAML_BYTES:
+            raise LogFormatError(f"YAML of {len(text):,} bytes is too large (more than {MAX_YAML_BYTES:,})", where)
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError:
+            raise LogFormatError("not UTF-8 text", where) from None
+    if len(text) > MAX_YAML_BYTES:
+        raise LogFormatError(f"YAML of {len(text):,} characters is too large", where)
+    try:
+        if any(isinstance(ev, AliasEvent) for ev in YAML(typ="safe").parse(text)):
+            raise LogFormatError("YAML aliases (*name) are not allowed in bag metadata (refused unexpanded)", where)
+        return YAML(typ="safe").load(text)
+    except LogFormatError:
+        raise
+    except Exception as exc:
+        raise LogFormatError(f"not valid YAML: {_first_line(exc)}", where) from None
+
+
 def read_rosbag2(path: str | Path, topics: set[str] | None = None) -> tuple[list[RawTopic], list[str]]:
+    """Read a ROS2 bag directory (see `_read_rosbag2`); whatever a damaged bag raises is the bag's problem.
+
+    Raises:
+        LogFormatError: unreadable bag.
+    """
+    try:
+        return _read_rosbag2(path, topics)
+    except SaError:
+        raise
+    except Exception as exc:
+        raise LogFormatError(f"corrupt ROS2 bag ({type(exc).__name__}{_colon(exc)})", path) from None
+
+
+def _read_rosbag2(path: str | Path, topics: set[str] | None = None) -> tuple[list[RawTopic], list[str]]:
     """Read a ROS2 bag directory (sqlite3 or mcap storage) into raw topics.
 
     The storage files are read directly (sqlite3 tables, or our MCAP reader) because rosbags'
@@ -132,7 +231,10 @@ def read_rosbag2(path: str | Path, topics: set[str] | None = None) -> tuple[list
     for topic, (_, fmt, _) in meta["topics"].items():
         if fmt != "cdr" and (topics is None or topic in topics):
             raise LogFormatError(f"topic {topic}: unknown serialization format {fmt!r} (expected 'cdr')", path)
-    files = [path / f for f in meta["files"]] or sorted(path.glob("*.db3")) + sorted(path.glob("*.mcap"))
+    # storage files named by metadata.yaml must lie inside the bag directory (no "../", no absolute paths)
+    files = [confined(path, f, "storage file", path / "metadata.yaml", LogFormatError) for f in meta["files"]] or (
+        sorted(path.glob("*.db3")) + sorted(path.glob("*.mcap"))
+    )
     missing = [f.name for f in files if not f.exists()]
     if missing:
         raise LogFormatError(f"storage file(s) listed in metadata.yaml missing: {', '.join(missing)}", path)
@@ -224,13 +326,12 @@ def read_rosbag2(path: str | Path, topics: set[str] | None = None) -> tuple[list
 
 
 def _qos_differs(a: str, b: str) -> bool:
-    from ruamel.yaml import YAML
-
+    """Whether two QoS profile texts differ (parsed without alias expansion; as text when not plain YAML)."""
     if not a or not b:
         return False
     try:
-        return YAML(typ="safe").load(a) != YAML(typ="safe").load(b)
-    except Exception:
+        return load_yaml_plain(a, "QoS") != load_yaml_plain(b, "QoS")
+    except LogFormatError:
         return a.strip() != b.strip()
 
 
