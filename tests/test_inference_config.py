@@ -16,7 +16,7 @@ from sa_cli.errors import ConfigError
 def test_defaults_are_design_values() -> None:
     cfg = InferenceConfig()
     assert (cfg.amnesic.max_distance, cfg.memory.scale, cfg.rbii.delta, cfg.rbii.kappa, cfg.rbii.beta) == (
-        1.0, 10.0, 0.1, "auto", 1.0)
+        1.0, 100.0, 0.1, "auto", 1.0)
     assert (cfg.rbii.action_space, cfg.rbii.deadband, cfg.rbii.theta_window_s) == ("mode", 1e-3, 2.0)
     assert (cfg.blend.formula, cfg.blend.delta1, cfg.blend.delta2, cfg.blend.delta3) == ("ramp", 0.3, 0.9, 0.7)
     p = cfg.policy

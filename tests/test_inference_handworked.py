@@ -9,7 +9,7 @@ import pytest
 
 from sa_cli.algorithms.inference import InferenceConfig, TrialBatch, run_method
 from sa_cli.algorithms.inference.amnesic import amnesic_scores
-from sa_cli.algorithms.inference.config import RbiiConfig
+from sa_cli.algorithms.inference.config import MemoryConfig, RbiiConfig
 from sa_cli.algorithms.inference.rbii import rbii_predict
 from sa_cli.config import replace
 
@@ -108,7 +108,8 @@ def test_memory_based_straight_path() -> None:
     # At X = (s,0,0): cost_A = s + (1 − s) − 1 = 0, cost_B = s + √(s² + 1) − 1,
     # P(A) = 1/(1 + exp(−10·cost_B)); at s = 0.5: cost_B = √1.25 − 0.5 = 0.618034, P(A) = 0.9979346.
     s = np.linspace(0.0, 0.5, 6)
-    res = run_method("memory", _batch([(v, 0, 0) for v in s], [(1, 0, 0), (0, 1, 0)]), InferenceConfig())
+    cfg = InferenceConfig(memory=MemoryConfig(scale=10.0))  # s = 10 m⁻¹ here (default 100 m⁻¹: docs/methods.md)
+    res = run_method("memory", _batch([(v, 0, 0) for v in s], [(1, 0, 0), (0, 1, 0)]), cfg)
     cost_b = s + np.sqrt(s**2 + 1) - 1
     np.testing.assert_allclose(res.probs_or_scores[0, :, 0], 1 / (1 + np.exp(-10 * cost_b)), atol=1e-12)
     assert res.probs_or_scores[0, -1, 0] == pytest.approx(0.9979345506489602, abs=1e-12)

@@ -33,7 +33,9 @@ class AmnesicConfig:
 class MemoryConfig:
     """Memory-based (eq. 6.14–6.15), Dragan & Srinivasa with straight-line value functions."""
 
-    scale: float = 10.0  # s, cost scale in 1/m (choice)
+    # s, in 1/m: the source's s = 1 (the cost *is* the Euclidean distance) with lengths in centimetres;
+    # s = 1 per metre is never confident on a table top (measured; docs/methods.md)
+    scale: float = 100.0
     prior: Literal["uniform"] = "uniform"
 
     def validate(self) -> None:

@@ -2,7 +2,9 @@
 
 P(g | ξ_{S→X}) ∝ exp(−s·[C(ξ_{S→X}) + V_g(X) − V_g(S)]) P(g): C is the length of the path travelled
 from the start S to the current position X, V_g the straight-line distance to g, P(g) uniform, and
-s = 10 m⁻¹ (`memory.scale`, choice). C(ξ) is the same for every goal, so it cancels exactly in the
+s = 100 m⁻¹ (`memory.scale`): the source's cost *is* the Euclidean distance (s = 1), read with lengths in
+centimetres, because per metre the method is never confident on a table top (measured on the simulated
+study; docs/methods.md gives the numbers). C(ξ) is the same for every goal, so it cancels exactly in the
 normalisation; it is left out of the computed log-weights (adding s·C, which grows with the path, and
 subtracting it again in the normaliser would only lose digits). `path_length` is still tracked and
 returned for callers that want the unnormalised cost.
