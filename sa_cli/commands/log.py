@@ -104,6 +104,21 @@ def _print_info(r: dict, verbose: bool) -> None:
             style=style,
         )
     console.print(table)
+    if r.get("clock"):  # bag2csv: the columns of each topic file, their types, and the two clocks
+        for t in r["topics"]:
+            cols = ", ".join(f"{c['name']} {c['type']}" for c in t["columns"] if c["type"] != "placeholder")
+            dropped = [c["name"] for c in t["columns"] if c["type"] == "placeholder"]
+            console.print(
+                f"  {esc(t['topic'])} ({esc(t['file'])}): {esc(cols) or '(no columns)'}"
+                + (f"  [dim](placeholders dropped: {esc(', '.join(dropped))})[/dim]" if dropped else ""),
+                highlight=False,
+            )
+        c = r["clock"]
+        start = "" if c["bag_start_ns"] is None else f"; bag start ≈ {c['bag_start_ns'] / 1e9:.3f} s since 1970"
+        console.print(
+            "  times: rosbagTimestamp = s since the bag's start; secs/nsecs (header) are absolute" + start,
+            highlight=False,
+        )
     if r["trials"]:
         console.print(f"trials: {len(r['trials'])}")
         for t in r["trials"] if verbose or len(r["trials"]) <= 10 else r["trials"][:10]:

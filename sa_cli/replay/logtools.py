@@ -15,10 +15,11 @@ import pandas as pd
 from sa_cli.errors import ConfigError, LogFormatError, SaError
 from sa_cli.outputs import check_writable, write_table
 from sa_cli.parallel import ExecutorConfig
+from sa_cli.replay import bag2csv
 from sa_cli.replay.load import load_many, load_trials
 from sa_cli.replay.mcap_io import OutTopic, write_mcap
 from sa_cli.replay.msgs import convert_obj
-from sa_cli.replay.reader import TypeResolver, expand_paths, open_recording, topic_info
+from sa_cli.replay.reader import Recording, TypeResolver, detect_format, expand_paths, open_recording, topic_info
 from sa_cli.replay.topics import load_topic_map
 from sa_cli.replay.trial import Trial
 
@@ -55,11 +56,17 @@ def recording_info(
         LogFormatError: the container cannot be read at all.
     """
     path = Path(path)
+    csv_topics: dict[str, Any] = {}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        fmt, raws, problems = open_recording(path)
+        if detect_format(path) == "bag2csv":  # parsed once, for the counts and the per-column types
+            csv_topics, _ = bag2csv.read_folder(path)
+            fmt, raws = "bag2csv", []
+            problems = [p for ct in csv_topics.values() for p in ct.problems]
+        else:
+            fmt, raws, problems = open_recording(path)
     problems = list(problems)
-    infos = [topic_info(rt) for rt in raws]
+    infos = [topic_info(rt) for rt in raws] + [bag2csv.topic_info(ct) for ct in csv_topics.values()]
     firsts = [i.first_ns for i in infos if i.first_ns is not None]
     lasts = [i.last_ns for i in infos if i.last_ns is not None]
     out: dict[str, Any] = {
@@ -85,6 +92,8 @@ def recording_info(
         "trials": [],
         "problems": problems,
     }
+    if csv_topics:
+        _add_csv_columns(out, csv_topics)
     names = [i.topic for i in infos]
     map_name = topic_map or auto_map(names)
     if map_name is not None:
@@ -104,6 +113,23 @@ def recording_info(
         if text not in problems and not any(text.endswith(p) for p in problems):
             problems.append(text)
     return out
+
+
+def _add_csv_columns(out: dict[str, Any], csv_topics: dict[str, Any]) -> None:
+    """bag2csv: each topic's columns with their inferred types, and the two clocks (docs/log-format.md)."""
+    for entry in out["topics"]:
+        ct = csv_topics[entry["topic"]]
+        entry["file"] = ct.path.name
+        entry["columns"] = [{"name": c.name or c.csv_name, "csv": c.csv_name, "type": c.kind} for c in ct.columns]
+    rec = Recording(Path(out["path"]), "bag2csv", {t: ct.decoded for t, ct in csv_topics.items()}, [])
+    start = bag2csv.bag_start_ns(rec)
+    out["clock"] = {
+        "log": "rosbagTimestamp: seconds since the bag's start (start_s, end_s, log_ns)",
+        "header": "secs/nsecs: absolute (since 1970)",
+        "header_topics": sorted(t for t, ct in csv_topics.items() if bag2csv.header_stamps(ct.decoded) is not None),
+        "bag_start_ns": start,
+        "bag_start_note": "median(header stamp - rosbagTimestamp); None without header stamps",
+    }
 
 
 def trial_summary(t: Trial) -> dict[str, Any]:

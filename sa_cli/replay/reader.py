@@ -98,7 +98,13 @@ def detect_format(path: Path) -> str:
             if not harmonic.is_valid_run(path):
                 raise LogFormatError(harmonic.INVALID_RUN.removesuffix(": skipped"), path)
             return harmonic.FORMAT
-        raise LogFormatError("directory is not a ROS2 bag (no metadata.yaml)", path)
+        from sa_cli.replay import bag2csv
+
+        if bag2csv.is_bag2csv_dir(path):
+            return bag2csv.FORMAT
+        raise LogFormatError(
+            "directory holds no recording (no ROS2 metadata.yaml, no bag2csv _<topic>.csv files)", path
+        )
     if path.stat().st_size == 0:
         raise LogFormatError("empty file (not a recording)", path)
     with open(path, "rb") as fh:
@@ -113,7 +119,14 @@ def detect_format(path: Path) -> str:
         raise LogFormatError("not an MCAP file (bad magic bytes)", path)
     if path.suffix == ".bag":
         raise LogFormatError("not a ROS1 bag (missing '#ROSBAG V2.0' header)", path)
-    raise LogFormatError("not a recording (expected .mcap, ROS1 .bag or a ROS2 bag directory)", path)
+    if path.suffix.lower() == ".csv":  # one topic file of a bag2csv export
+        from sa_cli.replay import bag2csv
+
+        bag2csv.check_head(path)
+        return bag2csv.FORMAT
+    raise LogFormatError(
+        "not a recording (expected .mcap, ROS1 .bag, a ROS2 bag directory or a bag2csv folder)", path
+    )
 
 
 def open_recording(path: str | Path, topics: set[str] | None = None) -> tuple[str, list[RawTopic], list[str]]:
@@ -127,6 +140,10 @@ def open_recording(path: str | Path, topics: set[str] | None = None) -> tuple[st
     """
     path = Path(path)
     fmt = detect_format(path)
+    if fmt == "bag2csv":  # already-decoded text: log times and counts, no payloads (decode_recording reads it)
+        from sa_cli.replay import bag2csv
+
+        return fmt, *bag2csv.raw_topics(path, topics)
     if fmt == "harmonic":
         from sa_cli.replay.harmonic import open_run
 
@@ -295,6 +312,10 @@ def decode_recording(
         from sa_cli.replay.harmonic import decode_run
 
         return decode_run(path, topics, skip, select)
+    if detect_format(path) == "bag2csv":
+        from sa_cli.replay import bag2csv
+
+        return bag2csv.decode(path, topics, skip, select)
     fmt, raws, problems = open_recording(path, topics)
     if select is not None:
         chosen = select([rt.topic for rt in raws])
@@ -347,19 +368,33 @@ class MessageReader:
         self.raws: list[RawTopic] = []
         self.problems: list[str] = []
         self.resolver = TypeResolver()
+        self.csv: Recording | None = None  # a bag2csv folder: its decoded rows
 
     def __enter__(self) -> MessageReader:
+        if detect_format(self.path) == "bag2csv":
+            self.csv = decode_recording(self.path, self.topics)
+            self.problems = list(self.csv.problems)
+            return self
         _, self.raws, self.problems = open_recording(self.path, self.topics)
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.raws = []
+        self.csv = None
 
     @property
     def topic_types(self) -> dict[str, str]:
+        if self.csv is not None:
+            return {t: "" for t in self.csv.topics}
         return {rt.topic: normalize_type(rt.msgtype) for rt in self.raws}
 
     def __iter__(self) -> Iterator[Message]:
+        if self.csv is not None:  # rows as `bag2csv.CsvMessage` (a dict with attribute access), no type
+            from sa_cli.replay import bag2csv
+
+            for topic, ns, row in bag2csv.iter_messages(self.csv):
+                yield Message(topic, "", ns, row)
+            return
         items = []
         for k, rt in enumerate(self.raws):
             if rt.encoding not in ("cdr", "ros1") or rt.count == 0:
@@ -392,11 +427,13 @@ def read_messages(path: str | Path, topics: list[str] | None = None) -> MessageR
     """Low-level reader: ``with read_messages(path, topics) as r: for m in r: m.topic, m.msg``.
 
     Args:
-        path: an MCAP file, ROS1 bag or ROS2 bag directory.
+        path: an MCAP file, ROS1 bag, ROS2 bag directory or bag2csv folder.
         topics: topics to read (None: all).
 
     Returns:
-        A context manager yielding `Message` (topic, msgtype, log_time_ns, msg) in log-time order.
+        A context manager yielding `Message` (topic, msgtype, log_time_ns, msg) in log-time order. For a
+        bag2csv folder `msg` is a `bag2csv.CsvMessage` (the row's columns, ``msg["frame_id"]`` or
+        ``msg.frame_id``), msgtype ``""`` and log_time_ns the rosbagTimestamp (since the bag's start, not 1970).
     """
     return MessageReader(path, topics)
 
@@ -404,9 +441,12 @@ def read_messages(path: str | Path, topics: list[str] | None = None) -> MessageR
 def expand_paths(paths: list[str | Path] | tuple[str | Path, ...] | str | Path) -> list[Path]:
     """Expand directories into the recordings inside (sorted): ``*.mcap``, ``*.bag`` and ROS2 bag dirs.
 
-    A directory that is itself a ROS2 bag stays one recording. Files are kept as given (a bad file
-    is reported when it is read, not dropped here).
+    A directory that is itself a ROS2 bag stays one recording, and so does a bag2csv folder
+    (``_<topic>.csv`` files with no bag beside them; when a bag is there, the bag is the recording and
+    its CSVs are an export of it). Files are kept as given (a bad file is reported when it is read).
     """
+    from sa_cli.replay.bag2csv import is_export_only
+
     if isinstance(paths, (str, Path)):
         paths = [paths]
     out: list[Path] = []
@@ -418,12 +458,12 @@ def expand_paths(paths: list[str | Path] | tuple[str | Path, ...] | str | Path) 
             for run, why in skipped:
                 warnings.warn(f"{run}: {why}", harmonic.InvalidRunWarning, stacklevel=2)
             out.extend(runs)
-        elif p.is_dir() and not (p / "metadata.yaml").exists():
+        elif p.is_dir() and not (p / "metadata.yaml").exists() and not is_export_only(p):
             found = []
             for q in sorted(p.rglob("*")):
                 if any(part.startswith(".") for part in q.relative_to(p).parts):  # atomic-write temps, hidden
                     continue
-                if q.is_dir() and (q / "metadata.yaml").exists():
+                if q.is_dir() and ((q / "metadata.yaml").exists() or is_export_only(q)):
                     found.append(q)
                 elif (
                     q.is_file()
