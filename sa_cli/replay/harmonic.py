@@ -412,7 +412,8 @@ def fk_orientation(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from sa_cli.sim.arm import Arm
 
     with Arm("mico", gravity=False) as arm:
-        return arm.fk_many(np.asarray(joints, float))
+        pos, quat = arm.fk_many(np.asarray(joints, float))
+    return pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)  # PyBullet's are unit to ~1e-7 only
 
 
 def build_trials(rec: Any, topic_map: Any, cfg: Any) -> list[Any]:
