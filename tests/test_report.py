@@ -26,7 +26,7 @@ class _Res:
 
 @pytest.fixture(scope="module")
 def reported(tmp_path_factory):
-    run = make_study_run(tmp_path_factory.mktemp("rep"), n_subjects=4, n_steps=12)
+    run = make_study_run(tmp_path_factory.mktemp("rep"), n_subjects=8, n_steps=40)
     human = pd.DataFrame({"trial_id": ["s00-t03"] * 4, "subject": "s00", "observer": ["O1", "O2", "O1", "O2"],
                           "t": [1.0, 1.0, 9.0, 9.0], "frac": [0.1, 0.1, 0.9, 0.9], "true_goal": "cup",
                           "answer": ["", "cup", "cup", "bottle"], "correct": [False, True, True, False],
@@ -83,14 +83,17 @@ def test_curve_figures_content(reported):
     binned = pd.read_parquet(run / "metrics" / "binned_metrics.parquet")
     fig = F.fig_correct_confident(binned)
     axes = fig.get_axes()
-    assert len(axes) == 2  # uninjured × {joystick3, snp}
+    assert len(axes) == 4  # (no change, change) × uninjured × {joystick3, snp}, as Fig 6.6 splits them
+    assert [ax.get_title() for ax in axes] == ["Joystick · uninjured · no change", "Sip-N-Puff · uninjured · no change",
+                                               "Joystick · uninjured · change of intent",
+                                               "Sip-N-Puff · uninjured · change of intent"]
     for ax in axes:
         assert _lines(ax) == 4
-        assert "fraction" in ax.get_xlabel()
         assert ax.get_ylim() == (0, 100)
+    assert all("fraction" in ax.get_xlabel() for ax in axes[2:])
     assert "%" in axes[0].get_ylabel()
-    assert {t.get_text() for t in axes[-1].get_legend().get_texts()} == {"Amnesic", "Memory-based", "RBII-1",
-                                                                        "RBII-2"}
+    assert {t.get_text() for t in axes[1].get_legend().get_texts()} == {"Amnesic", "Memory-based", "RBII-1",
+                                                                       "RBII-2"}
     # consistent colours: a method has the same colour in every panel
     colors = {ln.get_label(): ln.get_color() for ax in axes for ln in ax.get_lines()}
     assert colors["RBII-2"] == F.METHOD_COLORS["rbii2"]
@@ -110,7 +113,7 @@ def test_bar_figures_content(reported):
         assert len(ax.patches) == 3
         assert [t.get_text() for t in ax.get_xticklabels()] == ["Memory-based", "RBII-1", "RBII-2"]
     # one bracket (a 4-point line) per significant post-hoc pair
-    sig = ph[(ph.dv == "mean_logloss") & ph.stars.isin(["*", "**", "***"])]
+    sig = ph[(ph.dv == "mean_logloss") & ph.stars.isin(["*", "**", "***"]) & ph.omnibus_significant]
     brackets = sum(len([ln for ln in ax.get_lines() if len(ln.get_xdata()) == 4]) for ax in visible)
     assert brackets == len(sig) > 0
     am = pd.read_parquet(run / "metrics" / "assistance_means.parquet")

@@ -17,6 +17,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from sa_cli.outputs import atomic_path
+from sa_cli.stats.metrics import is_probabilistic
 
 #: One colour per method / assistance condition, used by every figure.
 METHOD_COLORS = {
@@ -92,29 +93,49 @@ def _panels(binned: pd.DataFrame) -> list[tuple[str, str]]:
     return [tuple(r) for r in combos.to_numpy()]
 
 
+def _coi_rows(binned: pd.DataFrame) -> list[bool | None]:
+    """The change-of-intent rows of Fig 6.6/6.7 (no change, change), or one row without the column."""
+    if "change_of_intent" not in binned.columns or binned.empty:
+        return [None]
+    return sorted({bool(v) for v in binned["change_of_intent"]})
+
+
 def _curve_figure(binned: pd.DataFrame, value: str, ylabel: str, title: str,
                   methods: Sequence[str] | None = None, ylim: tuple[float, float] | None = None) -> Figure:
     data = binned if methods is None else binned[binned["method"].isin(methods)]
+    if "inference" in data.columns:  # the trials the inference statistics use (stage-one teleop, no β training)
+        data = data[data["inference"].astype(bool)]
     data = data.dropna(subset=[value])
     panels = _panels(data) or [("", "")]
-    fig = Figure(figsize=(4.2 * len(panels), 3.6), layout="constrained")
-    axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
-    curve = _subject_curve(data, value, ["group", "interface", "method"]) if len(data) else pd.DataFrame()
-    for ax, (group, interface) in zip(axes, panels, strict=True):
-        part = curve[(curve["group"] == group) & (curve["interface"] == interface)] if len(curve) else curve
-        for method in _order(part["method"] if len(part) else [], METHOD_ORDER):
-            c = part[part["method"] == method].sort_values("frac_mid")
-            ax.plot(c["frac_mid"], c["mean"], marker="o", ms=3, color=color(method), label=label(method))
-            ax.fill_between(c["frac_mid"], c["mean"] - c["se"], c["mean"] + c["se"], color=color(method), alpha=0.2,
-                            linewidth=0)
-        ax.set_title(f"{label(interface)} · {group.replace('_', ' ')}" if interface else title)
+    rows = _coi_rows(data)
+    fig = Figure(figsize=(4.2 * len(panels), 3.3 * len(rows) + 0.4), layout="constrained")
+    grid = fig.subplots(len(rows), len(panels), squeeze=False, sharey=True, sharex=True)
+    keys = ["group", "interface", "method"] + (["change_of_intent"] if rows != [None] else [])
+    curve = _subject_curve(data, value, keys) if len(data) else pd.DataFrame()
+    for r, coi in enumerate(rows):
+        for ax, (group, interface) in zip(grid[r], panels, strict=True):
+            part = curve
+            if len(curve):
+                part = curve[(curve["group"] == group) & (curve["interface"] == interface)]
+                if coi is not None:
+                    part = part[part["change_of_intent"].astype(bool) == coi]
+            for method in _order(part["method"] if len(part) else [], METHOD_ORDER):
+                c = part[part["method"] == method].sort_values("frac_mid")
+                ax.plot(c["frac_mid"], c["mean"], marker="o", ms=3, color=color(method), label=label(method))
+                ax.fill_between(c["frac_mid"], c["mean"] - c["se"], c["mean"] + c["se"], color=color(method),
+                                alpha=0.2, linewidth=0)
+            head = f"{label(interface)} · {group.replace('_', ' ')}" if interface else title
+            if coi is not None:
+                head += " · " + ("change of intent" if coi else "no change")
+            ax.set_title(head, fontsize=9)
+            ax.set_xlim(0, 1)
+            if ylim:
+                ax.set_ylim(*ylim)
+            ax.grid(alpha=0.3)
+        grid[r][0].set_ylabel(ylabel)
+    for ax in grid[-1]:
         ax.set_xlabel("fraction of trajectory observed (–)")
-        ax.set_xlim(0, 1)
-        if ylim:
-            ax.set_ylim(*ylim)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel(ylabel)
-    axes[-1].legend(fontsize=8, loc="best")
+    grid[0][-1].legend(fontsize=8, loc="best")
     fig.suptitle(title)
     return fig
 
@@ -123,10 +144,12 @@ def fig_correct_confident(binned: pd.DataFrame) -> Figure:
     """Fig 6.6: correct & confident (% of steps) vs fraction observed, per method, interface and group.
 
     Args:
-        binned: ``metrics/binned_metrics``.
+        binned: ``metrics/binned_metrics`` (only its ``inference`` trials are drawn: stage-one teleop, never
+            the β-training trials).
 
     Returns:
-        One panel per group × interface, one line (± SE over subjects) per method.
+        One panel per group × interface (columns) × change of intent (rows), one line (± SE over subjects)
+        per method.
     """
     return _curve_figure(binned, "pct_correct_confident", "correct & confident (% of steps)",
                          "Fig 6.6 — correct and confident predictions", ylim=(0, 100))
@@ -141,7 +164,8 @@ def fig_logloss_curve(binned: pd.DataFrame) -> Figure:
     Returns:
         One panel per group × interface, one line (± SE) per probabilistic method (Amnesic has none).
     """
-    methods = [m for m in binned["method"].unique() if m != "amnesic"]
+    methods = [m for m in binned["method"].unique()
+               if is_probabilistic(m, binned.loc[binned["method"] == m, "mean_logloss"])]
     return _curve_figure(binned, "mean_logloss", "log-loss (nats)", "Fig 6.7 — log-loss over the trajectory",
                          methods=methods)
 
@@ -163,6 +187,8 @@ def _bars_with_brackets(ax, means: pd.DataFrame, order: list[str], posthoc: pd.D
     y = top + h
     if posthoc is not None and len(posthoc):
         sig = posthoc[posthoc["stars"].isin(["*", "**", "***"]) & posthoc["a"].isin(order) & posthoc["b"].isin(order)]
+        if "omnibus_significant" in sig.columns:  # a post-hoc bracket only after a significant omnibus test
+            sig = sig[sig["omnibus_significant"].astype(str).str.lower() == "true"]
         span = [abs(order.index(a) - order.index(b)) for a, b in zip(sig["a"], sig["b"], strict=True)]
         for _, r in sig.assign(span=span).sort_values("span", kind="mergesort").iterrows():
             _bracket(ax, order.index(r["a"]), order.index(r["b"]), y, r["stars"], h)
@@ -188,7 +214,7 @@ def fig_logloss_bars(subject_means: pd.DataFrame, posthoc: pd.DataFrame | None =
         One panel per interface × change-of-intent condition (pooled over groups when a scenario has
         one group), bars per probabilistic method.
     """
-    d = subject_means[subject_means["method"] != "amnesic"]
+    d = subject_means.dropna(subset=["mean_logloss"])
     combos = d[["group", "interface", "change_of_intent"]].drop_duplicates().sort_values(
         ["group", "interface", "change_of_intent"]).to_numpy()
     combos = combos if len(combos) else np.array([["", "", False]], dtype=object)

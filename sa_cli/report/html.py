@@ -407,8 +407,9 @@ def _html(run: Path, trials: pd.DataFrame, figs: dict[str, str], stats: dict[str
              f"<p>{len(trials)} trials, {trials['subject'].nunique()} subjects, "
              f"interfaces: {e(', '.join(sorted(map(str, trials['interface'].unique()))))}; "
              f"groups: {e(', '.join(sorted(map(str, trials['group'].unique()))))}. "
-             "Statistics per scenario (group × interface × change of intent) on subject means over the non-training "
-             "trials; the tests are named with every table.</p>",
+             "Inference statistics per scenario (group × interface × change of intent) on subject means over the "
+             "stage-one teleoperation trials (<code>[stats] inference_stages</code>; never the β-training trials); "
+             "assistance statistics on teleop vs shared-autonomy trials; the tests are named with every table.</p>",
              "<nav><a href='#findings'>Findings</a> · <a href='#figures'>Figures</a> · "
              "<a href='#examples'>Example trials</a> · <a href='#stats'>Statistics</a> · "
              "<a href='#manifest'>Manifest</a></nav>"]
@@ -416,18 +417,29 @@ def _html(run: Path, trials: pd.DataFrame, figs: dict[str, str], stats: dict[str
     parts.append("<h2 id='findings'>Dissertation findings on this run</h2>")
     if findings is not None and len(findings):
         cls = {"reproduced": "ok", "not reproduced": "no", "not tested": "nt"}
+
+        def txt(v: object) -> str:
+            return e(str(v)) if isinstance(v, str) else ""
+
+        def num(v: object) -> str:
+            return "" if v is None or pd.isna(v) or v == "" else e(f"{int(float(v))}")  # type: ignore[arg-type]
+
         rows = "".join(
             f"<tr class='{cls.get(r['status'], 'dir')}'><td>{e(str(r['id']))}</td><td style='text-align:left'>"
-            f"{e(str(r['finding']))}</td><td><b>{e(str(r['status']))}</b></td><td style='text-align:left'>"
-            f"{e(str(r['test']) if isinstance(r['test'], str) else '')}</td><td>{_fmt_p(r['p'])}</td>"
-            f"<td style='text-align:left'>{e(str(r['detail']) if isinstance(r['detail'], str) else '')}</td></tr>"
+            f"{txt(r['claim'])}</td><td>{txt(r['scenario'])}</td><td><b>{e(str(r['status']))}</b></td>"
+            f"<td style='text-align:left'>{txt(r['test'])}</td><td>{num(r['n'])}</td><td>{_fmt_p(r['p'])}</td>"
+            f"<td>{_fmt_p(r['omnibus_p'])}</td><td>{txt(r['direction'])}</td>"
+            f"<td style='text-align:left'>{txt(r['source'])}</td>"
+            f"<td style='text-align:left'>{txt(r['detail'])}</td></tr>"
             for _, r in findings.iterrows())
-        parts.append("<table class='tbl findings'><tr><th>id</th><th>finding</th><th>status</th><th>test</th>"
-                     f"<th>p</th><th>detail</th></tr>{rows}</table>"
-                     "<p class='note'>Reproduced = the dissertation's direction and p &lt; .05 with the named test "
-                     "(largest p for compound findings, whose comparisons are listed in the detail); "
-                     "partly reproduced = some comparisons of a compound finding hold; "
-                     "direction only = same direction, not significant.</p>")
+        parts.append("<table class='tbl findings'><tr><th>id</th><th>claim</th><th>scenario</th><th>status</th>"
+                     "<th>test</th><th>N</th><th>p</th><th>omnibus p</th><th>direction</th><th>source</th>"
+                     f"<th>detail</th></tr>{rows}</table>"
+                     "<p class='note'>One row per claim × scenario, as the dissertation states each claim. "
+                     "Reproduced = the claimed direction and p &lt; .05 with the named test (the largest corrected "
+                     "p when a claim compares several pairs); a post-hoc result counts only when its repeated-"
+                     "measures ANOVA (omnibus p) is significant; a claim the source makes without a test is "
+                     "checked as a direction (no p); direction only = same direction, not significant.</p>")
     parts.append("<h2 id='figures'>Figures</h2>")
     for name, caption in CAPTIONS.items():
         if name in figs:
