@@ -258,6 +258,8 @@ def test_snp_csv_export_equals_the_bag_decoded_by_rosbags(external: Path) -> Non
     axes = np.stack([m.axes for _, m in msgs])
     np.testing.assert_array_equal(joy.cols["axes"].astype(np.float32), axes)  # float32 text round-trips
     np.testing.assert_array_equal(joy.cols["buttons"], np.stack([m.buttons for _, m in msgs]))
+    est = bag2csv.bag_start_ns(decode_recording(external / SNP))
+    assert est is not None and abs(est - start) < 1_000_000  # the median stamp - rosbagTimestamp, within 1 ms
     stamps = bag2csv.header_stamps(joy)
     assert stamps is not None and stamps.tolist() == [
         m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for _, m in msgs
@@ -334,3 +336,27 @@ def test_ciaa_cli_info_reports_column_types(external: Path, capsys: pytest.Captu
     assert cols["header"] == "placeholder"
     assert out["clock"]["header_topics"] == ["/mode_switches", "/robot_state"]
     assert abs(out["clock"]["bag_start_ns"] - 1582855140_918139136) < 50_000_000  # ~8.1 s before the first stamp
+
+
+def test_list_edge_cases(tmp_path: Path) -> None:
+    d = tmp_path / "s"
+    write_topic(d, "_empty.csv", ["data"], [["1.0", "[]"], ["2.0", "[]"]])
+    write_topic(d, "_words.csv", ["names"], [["1.0", "['a', 'b']"], ["2.0", "[]"], ["3.0", "['c']"]])
+    write_topic(d, "_flags.csv", ["v"], [["1.0", "[True, False]"], ["2.0", "[False, False]"]])
+    write_topic(d, "_same.csv", ["p"], [["1.0", "[1.5, 2.0]"], ["2.0", "[0.5, 1.0]"], ["3.0", "[1.5, 2.0]"]])
+    rec = decode_recording(d)
+    assert rec.topics["/empty"].cols["data"].shape == (2, 0)
+    assert rec.topics["/words"].cols["names"].tolist() == [("a", "b"), (), ("c",)]
+    assert rec.topics["/flags"].cols["v"].tolist() == [[True, False], [False, False]]
+    np.testing.assert_array_equal(rec.topics["/same"].cols["p"], [[1.5, 2.0], [0.5, 1.0], [1.5, 2.0]])
+    write_topic(d, "_gap.csv", ["p"], [["1.0", "[1.5, 2.0]"], ["2.0", "[]"]])
+    with pytest.raises(LogFormatError, match=r"_gap.csv: column 'p': list lengths differ .* row 2 has 0"):
+        decode_recording(d, topics={"/gap"})
+
+
+def test_convert_refuses_a_bag2csv_folder(session: Path, tmp_path: Path) -> None:
+    from sa_cli.replay.logtools import convert
+
+    with pytest.raises(LogFormatError, match="cannot be converted"):
+        convert(session, tmp_path / "out.mcap", "mcap")
+    assert not (tmp_path / "out.mcap").exists()

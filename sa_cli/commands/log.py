@@ -45,7 +45,9 @@ def _fmt_rate(r: float | None) -> str:
 
 @app.command("info")
 def info_cmd(
-    logs: Annotated[list[Path], typer.Argument(help="Recordings (MCAP, ROS1 .bag, ROS2 bag dirs) or directories.")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="Recordings (MCAP, ROS1 .bag, ROS2 bag dirs, bag2csv folders) or directories.")
+    ],
     topic_map: MapOpt = "auto",
     cache: CacheOpt = None,
     no_cache: NoCacheOpt = False,

@@ -200,41 +200,45 @@ def _numbers(inner: pa.Array, flat: pa.Array) -> tuple[np.ndarray | None, str]:
     return None, ""
 
 
-def _list_column(path: Path, name: str, arr: pa.Array) -> tuple[Any, str]:
-    """Parse list text (``[1.0, 2.0]``) column-wise into a (n, k) array (or tuples of str)."""
-    rows = len(arr)
-    inner = pc.utf8_trim_whitespace(pc.utf8_slice_codeunits(arr, 1, -1))
-    empty = pc.equal(inner, "")
-    n_empty = pc.sum(empty).as_py() or 0
-    if n_empty == rows:
+def _list_column(path: Path, name: str, u: pa.Array, idx: np.ndarray) -> tuple[Any, str]:
+    """Parse list text (``[1.0, 2.0]``) into a (n, k) array (or tuples of str), on the column's distinct values.
+
+    Args:
+        u: the distinct cell texts; idx: each row's index into `u`.
+    """
+    rows, m = idx.shape[0], len(u)
+    inner = pc.utf8_trim_whitespace(pc.utf8_slice_codeunits(u, 1, -1))
+    empty = pc.equal(inner, "").to_numpy(zero_copy_only=False)
+    if empty.all():
         return np.zeros((rows, 0)), "float64[0]"
-    parts = pc.split_pattern(inner, ",")
+    full = pc.filter(inner, pa.array(~empty))
+    parts = pc.split_pattern(full, ",")
     flat = pc.utf8_trim_whitespace(pc.list_flatten(parts))
-    lens = pc.list_value_length(parts).to_numpy(zero_copy_only=False)
-    if n_empty:
-        lens = np.where(empty.to_numpy(zero_copy_only=False), 0, lens)
-    lo, hi = int(lens.min()), int(lens.max())
-    values, kind = _numbers(inner, flat)
-    if values is not None and lo != hi:
-        first = int(np.flatnonzero(lens != lens[0])[0])
-        raise LogFormatError(
-            f"column {name!r}: list lengths differ between rows ({lo} to {hi} items; row 1 has {int(lens[0])}, "
-            f"row {first + 1} has {int(lens[first])}); ragged arrays are not supported",
-            path,
-        )
+    lens = np.zeros(m, np.int64)
+    lens[~empty] = pc.list_value_length(parts).to_numpy(zero_copy_only=False)
+    row_lens = lens[idx]
+    lo, hi = int(row_lens.min()), int(row_lens.max())
+    values, kind = _numbers(full, flat)
+    if values is None and pc.all(pc.is_in(flat, pa.array(["True", "False"]))).as_py():
+        values, kind = pc.equal(flat, "True").to_numpy(zero_copy_only=False), "bool"
     if values is not None:
-        return values.reshape(rows, hi), f"{kind}[{hi}]"
-    if pc.all(pc.is_in(flat, pa.array(["True", "False"]))).as_py():
         if lo != hi:
-            raise LogFormatError(f"column {name!r}: list lengths differ between rows ({lo} to {hi} items)", path)
-        vals = pc.equal(flat, "True").to_numpy(zero_copy_only=False)
-        return vals.reshape(rows, hi), f"bool[{hi}]"
+            first = int(np.flatnonzero(row_lens != row_lens[0])[0])
+            raise LogFormatError(
+                f"column {name!r}: list lengths differ between rows ({lo} to {hi} items; row 1 has "
+                f"{int(row_lens[0])}, row {first + 1} has {int(row_lens[first])}); ragged arrays are not supported",
+                path,
+            )
+        table = np.zeros((m, hi), values.dtype)
+        table[~empty] = values.reshape(-1, hi)
+        return table[idx], f"{kind}[{hi}]"
     # lists of strings: one tuple per row (the codec's convention for string[] fields)
-    texts = _strings(_unquote(flat)) if len(flat) else np.zeros(0, dtype=object)
-    offsets = np.r_[0, np.cumsum(lens)]
-    out = np.empty(rows, dtype=object)
-    out[:] = [tuple(texts[a:b]) for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)]
-    return out, "str[]"
+    texts = _strings(_unquote(flat))
+    offsets = np.r_[0, np.cumsum(lens[~empty])]
+    tuples = iter([tuple(texts[a:b]) for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)])
+    per_value = np.empty(m, dtype=object)
+    per_value[:] = [() if e else next(tuples) for e in empty.tolist()]
+    return per_value[idx], "str[]"
 
 
 def _convert(path: Path, name: str, col: pa.ChunkedArray) -> tuple[Any, str]:
@@ -253,9 +257,13 @@ def _convert(path: Path, name: str, col: pa.ChunkedArray) -> tuple[Any, str]:
         return arr.to_numpy(zero_copy_only=False).astype(np.float64, copy=False), "float64"
     if not pa.types.is_string(t) and not pa.types.is_large_string(t):
         arr = arr.cast(pa.string())  # dates, times: keep their text
-    if len(arr) and pc.all(pc.and_(pc.starts_with(arr, "["), pc.ends_with(arr, "]"))).as_py():
-        return _list_column(path, name, arr)
-    return _strings(_unquote(arr)), "str"
+    # Text cells repeat (labels, frame ids, a robot at rest): unquote / parse each distinct text once.
+    d = pc.dictionary_encode(arr)
+    u, idx = d.dictionary, d.indices.to_numpy(zero_copy_only=False).astype(np.intp)
+    if len(u) and pc.all(pc.and_(pc.starts_with(u, "["), pc.ends_with(u, "]"))).as_py():
+        return _list_column(path, name, u, idx)
+    values = np.asarray(_unquote(u).to_numpy(zero_copy_only=False), dtype=object)
+    return values[idx], "str"
 
 
 def _bad_row_line(buf: bytes, text: str) -> int | None:

@@ -172,6 +172,12 @@ def convert(src: str | Path, dst: str | Path, to: str, force: bool = False, stor
     """
     if to not in FORMATS:
         raise ConfigError(f"unknown target format {to!r} (mcap, rosbag1, rosbag2)")
+    if detect_format(Path(src)) == "bag2csv":
+        raise LogFormatError(
+            "a bag2csv folder cannot be converted: its CSVs carry no message types to serialize "
+            "(every sa command reads the folder as it is; `sa log export` writes its trials as a table)",
+            src,
+        )
     dst = Path(dst)
     check_writable(dst, force)
     dst.parent.mkdir(parents=True, exist_ok=True)
