@@ -160,6 +160,13 @@ def test_trial_mapping(tree: tuple[Path, list[RunSpec]], rel: str) -> None:
     assert tr.raw_axes.shape == (n, 3) and tr.raw_buttons.shape == (n, 2)
 
 
+def test_default_map_means_harmonic(tree: tuple[Path, list[RunSpec]], tmp_path: Path) -> None:
+    top, _ = tree
+    a = load_trials(top / "p102/run/001", cache_dir=tmp_path)[0]  # --map sa (the default)
+    b = load_trials(top / "p102/run/001", topic_map="harmonic", use_cache=False)[0]
+    assert a.differences(b) == []
+
+
 def test_null_morsel_maps_by_index(tree: tuple[Path, list[RunSpec]]) -> None:
     top, specs = tree
     spec = next(s for s in specs if s.rel == "p101/run/002")

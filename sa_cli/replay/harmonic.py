@@ -236,8 +236,12 @@ def stream_times(ts: np.ndarray, start_time: float) -> np.ndarray:
     return _seconds_to_ns(ts)
 
 
-def read_stream(run: Path, name: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
+def read_stream(
+    run: Path, name: str, times_only: bool = False
+) -> tuple[list[str], dict[str, np.ndarray]] | None:
     """Header and columns of ``text_data/<name>.csv`` (numbers as float64, others as str), None if absent.
+
+    `times_only` reads just the ``timestamp`` column (for streams listed but not decoded).
 
     Raises:
         SchemaError: an empty file (no header), an unparsable CSV, or no ``timestamp`` column.
@@ -248,7 +252,8 @@ def read_stream(run: Path, name: str) -> tuple[list[str], dict[str, np.ndarray]]
     if not path.is_file():
         return None
     try:
-        df = pd.read_csv(path, low_memory=False)
+        df = pd.read_csv(path, low_memory=False,
+                         usecols=(lambda c: str(c).strip() == "timestamp") if times_only else None)
     except pd.errors.EmptyDataError:
         raise SchemaError("empty file (no header row)", path) from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
@@ -340,8 +345,10 @@ def decode_run(
         decoded[topic] = DecodedTopic(topic, f"harmonic/{topic[1:]}", np.array([start_ns], np.int64), cols)
     for name in names:
         topic = f"/{name}"
+        listed_only = bool((skip and topic in skip) or (wanted is not None and topic not in wanted)
+                           or (chosen is not None and topic not in chosen))
         try:
-            got = read_stream(run, name)
+            got = read_stream(run, name, times_only=listed_only)
         except SchemaError as exc:
             problems.append(f"{TEXT_DIR}/{name}.csv: {exc.message}")
             continue
@@ -354,9 +361,7 @@ def decode_run(
         n = int(ns.shape[0])
         infos.append(TopicInfo(topic, f"harmonic/{name}", n, None, int(ns[0]) if n else None,
                                int(ns[-1]) if n else None, "csv"))
-        if n == 0 or (skip and topic in skip) or (wanted is not None and topic not in wanted):
-            continue
-        if chosen is not None and topic not in chosen:
+        if n == 0 or listed_only:
             continue
         decoded[topic] = DecodedTopic(topic, f"harmonic/{name}", ns, cols)
     return Recording(run, FORMAT, decoded, infos, problems)
@@ -427,6 +432,13 @@ def build_trials(rec: Any, topic_map: Any, cfg: Any) -> list[Any]:
     from sa_cli.replay.trial import Trial, TrialInfo
 
     run = Path(rec.path)
+    if topic_map.name == "sa":  # the default map means the harmonic one for a HARMONIC run
+        from sa_cli.replay.topics import load_topic_map
+
+        topic_map = load_topic_map("harmonic")
+        needed = topic_map.topics_needed([])
+        if not needed <= set(rec.topics):  # decoded for the sa map's topics: decode what this map reads
+            rec = decode_run(run, needed)
     sig = topic_map.signals
     for topic, what in (("/run_info", RUN_INFO), ("/morsel", MORSEL_FILE), ("/control_mode", CONTROL_MODE_FILE)):
         if topic not in rec.topics:
