@@ -268,3 +268,42 @@ def test_tilted_camera_pose_from_stored_transform(tmp_path: Path) -> None:
     assert sorted(loc["status"] for loc in til["locations"]) == sorted(loc["status"] for loc in lev["locations"])
     ignored, _, _ = dock_clouds([tmp_path / "tilted.npz"], DockingConfig(), use_transform=False)
     assert ignored[0]["structures"] == []  # with the level defaults the pitched table is not horizontal
+
+
+def test_unobserved_locations_are_left_out_of_the_score_by_default() -> None:
+    # A blocked far side the camera cannot see, detected as "unobserved" (counted free), plus an unmatched
+    # unobserved detection and an observed TP.
+    truth = np.array([[0.0, 2.0], [0.0, 3.0]])
+    truth_yaw = np.array([0.0, np.pi])
+    truth_safe = np.array([True, False])
+    det = np.array([[0.0, 2.02], [0.0, 3.02], [2.0, 3.0]])
+    det_yaw = np.array([0.0, np.pi, np.pi])
+    det_safe = np.array([True, True, True])
+    unobserved = np.array([False, True, True])
+    source = match_locations(truth, truth_yaw, truth_safe, det, det_yaw, det_safe, det_unobserved=unobserved)
+    assert [x.outcome for x in source] == ["TP", "excluded", "excluded"]
+    strict = match_locations(truth, truth_yaw, truth_safe, det, det_yaw, det_safe, det_unobserved=unobserved,
+                             exclude_unobserved=False)
+    assert [x.outcome for x in strict] == ["TP", "FP", "FP"]
+
+
+def test_score_docking_excludes_unobserved_by_hand(tmp_path: Path) -> None:
+    from sa_cli.pipelines.perceive import score_docking
+
+    gt = tmp_path / "gt"
+    gt.mkdir()
+    (gt / "scene_0000_v+00.json").write_text(json.dumps(_truth(
+        "rect_table", 0, [(0.0, 2.0, 0.0, True), (0.0, 3.0, np.pi, False), (0.5, 2.0, 0.0, False)], "rectangular")))
+    det = {"clouds": [{"cloud": "scene_0000_v+00", "structures": [{"shape": "rectangular", "n_points": 9000}],
+                       "locations": [
+                           {"ground": [0.0, 2.0], "yaw": 0.0, "safe": True, "unobserved": False},       # TP
+                           {"ground": [0.0, 3.0], "yaw": np.pi, "safe": True, "unobserved": True},      # far side
+                           {"ground": [0.5, 2.0], "yaw": 0.0, "safe": False, "unobserved": False}]}]}  # TN
+    (tmp_path / "det.json").write_text(json.dumps(det))
+    row = score_docking(gt, tmp_path / "det.json").table.set_index(["configuration", "view"]).loc[("all", "all")]
+    assert row[["TP", "FP", "TN", "FN", "excluded"]].tolist() == [1, 0, 1, 0, 1]
+    assert row["accuracy"] == pytest.approx(2 / 2)
+    strict = score_docking(gt, tmp_path / "det.json", exclude_unobserved=False).table
+    srow = strict.set_index(["configuration", "view"]).loc[("all", "all")]
+    assert srow[["TP", "FP", "TN", "FN", "excluded"]].tolist() == [1, 1, 1, 0, 0]
+    assert srow["accuracy"] == pytest.approx(2 / 3)

@@ -243,6 +243,9 @@ def score(
     out: Annotated[Path | None, typer.Option("--out", help="Write the score table (.csv or .parquet).")] = None,
     min_accuracy: Annotated[float | None, typer.Option("--min-accuracy", help="Exit 1 when the overall accuracy "
                                                                               "is below this.")] = None,
+    count_unobserved: Annotated[bool, typer.Option(
+        "--count-unobserved", help="Docking: score locations flagged unobserved as the safe ones they are "
+                                   "declared (stricter) instead of leaving them out as the source does.")] = False,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -257,7 +260,7 @@ def score(
 
     set_verbosity(quiet, verbose)
     if kind == "docking":
-        res = score_docking(ground_truth, results)
+        res = score_docking(ground_truth, results, exclude_unobserved=not count_unobserved)
         table = res.table
         overall = float(table[(table.configuration == "all") & (table.view == "all")]["accuracy"].iloc[0])
         for name in res.missing:

@@ -367,7 +367,7 @@ def _load_results(path: str | Path) -> list[dict[str, Any]]:
     return records
 
 
-TABLE_53_COLUMNS = ["configuration", "view", "n_clouds", "TP", "FP", "TN", "FN", "accuracy"]
+TABLE_53_COLUMNS = ["configuration", "view", "n_clouds", "TP", "FP", "TN", "FN", "excluded", "accuracy"]
 
 
 @dataclass
@@ -381,11 +381,14 @@ class DockingScore:
     missing: list[str]
 
 
-def score_docking(truth_dir: str | Path, results: str | Path, *, tolerance: float = 0.2) -> DockingScore:
+def score_docking(truth_dir: str | Path, results: str | Path, *, tolerance: float = 0.2,
+                  exclude_unobserved: bool = True) -> DockingScore:
     """Score docking results against a `generate_scenes(kind="docking")` directory.
 
     Each true candidate is matched to a detection (`match_locations`); rows of the table are
     configuration × view with all-views and all-configurations totals; accuracy = (TP+TN)/(TP+FP+TN+FN).
+    Detections flagged ``unobserved`` are left out (column ``excluded``), as in the source, unless
+    `exclude_unobserved` is False (the stricter score: they count as the safe locations they are declared).
     Shape classification compares the largest detected structure's shape with the true one.
 
     Raises:
@@ -410,6 +413,8 @@ def score_docking(truth_dir: str | Path, results: str | Path, *, tolerance: floa
             np.array([g["safe"] for g in gt], dtype=bool),
             np.array([d["ground"] for d in det]).reshape(-1, 2), np.array([d["yaw"] for d in det]),
             np.array([d["safe"] for d in det], dtype=bool), tolerance=tolerance,
+            det_unobserved=np.array([bool(d.get("unobserved", False)) for d in det], dtype=bool),
+            exclude_unobserved=exclude_unobserved,
         )
         conf, view = truth["scene"]["configuration"], int(truth["view"])
         for x in m:
@@ -434,14 +439,14 @@ def score_docking(truth_dir: str | Path, results: str | Path, *, tolerance: floa
             if view != "all":
                 sel = sel[sel["view"] == view]
             counts = sel["outcome"].value_counts()
-            n = int(counts.sum())
+            n = int(counts.sum()) - int(counts.get("excluded", 0))  # scored locations
             ncl = int(sum(v for (c, vw), v in clouds_per.items()
                           if (conf == "all" or c == conf) and (view == "all" or vw == view)))
             if ncl == 0:
                 continue
             table_rows.append({
                 "configuration": conf, "view": str(view), "n_clouds": ncl,
-                **{k: int(counts.get(k, 0)) for k in ("TP", "FP", "TN", "FN")},
+                **{k: int(counts.get(k, 0)) for k in ("TP", "FP", "TN", "FN", "excluded")},
                 "accuracy": (int(counts.get("TP", 0)) + int(counts.get("TN", 0))) / n if n else float("nan"),
             })
     shape_df = pd.DataFrame(shapes)

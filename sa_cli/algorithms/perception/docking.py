@@ -551,7 +551,8 @@ class DockingMatch:
     Attributes:
         truth_safe: ground truth (None for a detection with no true candidate).
         predicted_safe: detector's decision (False when no detection matched the candidate).
-        outcome: "TP", "FP", "TN" or "FN".
+        outcome: "TP", "FP", "TN", "FN", or "excluded" (matched to, or being, a detection flagged
+            unobserved, left out of the score as in the source).
         distance: distance to the matched detection (m), NaN when unmatched.
     """
 
@@ -571,6 +572,8 @@ def match_locations(
     *,
     tolerance: float = 0.2,
     yaw_tolerance_deg: float = 45.0,
+    det_unobserved: np.ndarray | None = None,
+    exclude_unobserved: bool = True,
 ) -> list[DockingMatch]:
     """Match detected locations to true candidates and classify each (TP/FP/TN/FN).
 
@@ -578,6 +581,12 @@ def match_locations(
     `tolerance` and with headings within `yaw_tolerance_deg`. A true candidate without a match is
     predicted "not a docking location" (FN when it is safe, TN when blocked); a detection without a
     candidate that is declared safe is an FP (a blocked one is not counted).
+
+    Unobserved locations (the detector's ``unobserved`` flag: the ADA box mostly hidden from the camera,
+    e.g. under a far side behind the table top) are left out of the score, as in the source
+    (`exclude_unobserved`, default): a true candidate matched to one, and an unmatched one, get the
+    outcome "excluded". With ``exclude_unobserved=False`` they are scored as the safe locations the
+    detector declares them (the stricter score: a blocked far side becomes an FP).
 
     Args:
         truth_ground: (T, 2) true positions (ground coordinates of the same frame as the detections).
@@ -588,6 +597,8 @@ def match_locations(
         det_safe: (D,) bool (unobserved locations count as safe).
         tolerance: matching distance (m).
         yaw_tolerance_deg: matching heading difference.
+        det_unobserved: (D,) bool, the detections flagged unobserved (None: none is).
+        exclude_unobserved: leave unobserved detections out of the score (see above).
 
     Returns:
         One entry per true candidate, then one per unmatched safe detection.
@@ -595,6 +606,8 @@ def match_locations(
     tg = np.asarray(truth_ground, dtype=np.float64).reshape(-1, 2)
     dg = np.asarray(det_ground, dtype=np.float64).reshape(-1, 2)
     ts, ds = np.asarray(truth_safe, dtype=bool), np.asarray(det_safe, dtype=bool)
+    du = np.zeros(len(dg), dtype=bool) if det_unobserved is None else np.asarray(det_unobserved, dtype=bool)
+    skip = du if exclude_unobserved else np.zeros(len(dg), dtype=bool)
     used_t, used_d = np.zeros(len(tg), dtype=bool), np.zeros(len(dg), dtype=bool)
     pairs: dict[int, tuple[int, float]] = {}
     if len(tg) and len(dg):
@@ -614,7 +627,10 @@ def match_locations(
         j, d = pairs.get(i, (-1, float("nan")))
         pred = bool(ds[j]) if j >= 0 else False
         outcome = ("TP" if pred else "FN") if ts[i] else ("FP" if pred else "TN")
+        if j >= 0 and skip[j]:
+            outcome = "excluded"
         out.append(DockingMatch(truth_safe=bool(ts[i]), predicted_safe=pred, outcome=outcome, distance=d))
-    for _ in np.flatnonzero(~used_d & ds):
-        out.append(DockingMatch(truth_safe=None, predicted_safe=True, outcome="FP", distance=float("nan")))
+    for j in np.flatnonzero(~used_d & ds):
+        out.append(DockingMatch(truth_safe=None, predicted_safe=True, outcome="excluded" if skip[j] else "FP",
+                                distance=float("nan")))
     return out
