@@ -335,6 +335,7 @@ def test_ciaa_cli_info_reports_column_types(external: Path, capsys: pytest.Captu
     assert cols["robot_continuous_position"] == "float64[2]" and cols["secs"] == "int64" and cols["mode"] == "str"
     assert cols["header"] == "placeholder"
     assert out["clock"]["header_topics"] == ["/mode_switches", "/robot_state"]
+    assert out["clock"]["log_clock"] == "relative"
     assert abs(out["clock"]["bag_start_ns"] - 1582855140_918139136) < 50_000_000  # ~8.1 s before the first stamp
 
 
@@ -360,3 +361,17 @@ def test_convert_refuses_a_bag2csv_folder(session: Path, tmp_path: Path) -> None
     with pytest.raises(LogFormatError, match="cannot be converted"):
         convert(session, tmp_path / "out.mcap", "mcap")
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_original_script_writes_absolute_ns_and_is_kept_exactly(tmp_path: Path) -> None:
+    """Nick Speal's script writes ``str(t)`` of the rospy.Time: an ns integer since 1970, not seconds."""
+    d = tmp_path / "s"
+    write_topic(d, "_joy.csv", [*HEADER, "axes"], [
+        ["1637362561663071037", "", "1", "", "1637362561", "662817066", "''", "[-0.0, 0.5]"],
+        ["1637362561666968670", "", "2", "", "1637362561", "666758072", "''", "[0.25, 0.5]"],
+    ])
+    rec = decode_recording(d)
+    assert rec.topics["/joy"].log_ns.tolist() == [1637362561663071037, 1637362561666968670]
+    assert bag2csv.log_clock(rec) == "absolute" and bag2csv.bag_start_ns(rec) == 1637362561663071037
+    write_topic(d, "_rel.csv", ["data"], [["8.5", "1"]])
+    assert any("cannot be compared" in p for p in decode_recording(d).problems)

@@ -39,6 +39,12 @@ CacheOpt = Annotated[Path | None, typer.Option("--cache", help="Decode cache dir
 NoCacheOpt = Annotated[bool, typer.Option("--no-cache", help="Do not read or write the decode cache.")]
 
 
+def _utc(ns: int) -> str:
+    import datetime as dt
+
+    return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
+
+
 def _fmt_rate(r: float | None) -> str:
     return "—" if r is None else f"{r:.2f}"
 
@@ -116,10 +122,10 @@ def _print_info(r: dict, verbose: bool) -> None:
                 highlight=False,
             )
         c = r["clock"]
-        start = "" if c["bag_start_ns"] is None else f"; bag start ≈ {c['bag_start_ns'] / 1e9:.3f} s since 1970"
+        start = "" if c["bag_start_ns"] is None else f"; bag start ≈ {_utc(c['bag_start_ns'])}"
+        log = "since the bag's start" if c["log_clock"] == "relative" else f"{c['log_clock']} (since 1970)"
         console.print(
-            "  times: rosbagTimestamp = s since the bag's start; secs/nsecs (header) are absolute" + start,
-            highlight=False,
+            f"  times: rosbagTimestamp {log}; header secs/nsecs are absolute (since 1970){start}", highlight=False
         )
     if r["trials"]:
         console.print(f"trials: {len(r['trials'])}")

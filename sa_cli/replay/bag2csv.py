@@ -266,6 +266,31 @@ def _convert(path: Path, name: str, col: pa.ChunkedArray) -> tuple[Any, str]:
     return values[idx], "str"
 
 
+ABSOLUTE_NS = 10**17  # log times at or above this (1973 in ns since 1970) are absolute, not since the bag's start
+
+
+def _log_ns(values: np.ndarray) -> np.ndarray:
+    """rosbagTimestamp as int ns, whichever way the script variant wrote it.
+
+    Integers of 10^17 and more are ns since 1970 (the original script writes ``str(t)`` of a rospy.Time,
+    the ns count) and are kept exactly; other numbers are seconds (relative to the bag's start in the
+    variant the ciaa study used, or since 1970) and are scaled, rounded to the ns.
+    """
+    if values.dtype.kind in "iu" and values.size and int(values.max()) >= ABSOLUTE_NS:
+        return values.astype(np.int64)
+    return np.rint(values.astype(np.float64) * 1e9).astype(np.int64)
+
+
+def log_clock(rec: Recording) -> str:
+    """``relative`` (rosbagTimestamp counts from the bag's start) or ``absolute`` (since 1970) for a recording.
+
+    ``mixed`` when its topics disagree (files from different exports); ``unknown`` with no messages.
+    """
+    kinds = {"absolute" if int(dt.log_ns.max()) >= ABSOLUTE_NS else "relative" for dt in rec.topics.values()
+             if dt.count}
+    return kinds.pop() if len(kinds) == 1 else "mixed" if kinds else "unknown"
+
+
 def _bad_row_line(buf: bytes, text: str) -> int | None:
     needle = text.encode("utf-8", "replace")
     at = buf.find(needle)
@@ -327,8 +352,7 @@ def read_topic(path: str | Path, topic: str | None = None) -> CsvTopic:
         raise LogFormatError(f"{TIME_COLUMN} is not numeric (type {ts.type})", path)
     if ts.null_count:
         raise LogFormatError(f"{TIME_COLUMN} is empty in {ts.null_count} row(s)", path)
-    secs = ts.to_numpy().astype(np.float64, copy=False) if table.num_rows else np.zeros(0)
-    log_ns = np.rint(secs * 1e9).astype(np.int64)
+    log_ns = _log_ns(ts.to_numpy() if table.num_rows else np.zeros(0))
     converted: list[tuple[Any, str]] = []
     if table.num_rows == 0:
         converted = [(None, "empty") for _ in names[1:]]
@@ -461,7 +485,13 @@ def decode(
     parsed, _ = read_folder(path, topics, skip, select)
     problems = [p for ct in parsed.values() for p in ct.problems]
     decoded = {t: ct.decoded for t, ct in parsed.items() if ct.decoded.count}
-    return Recording(path, FORMAT, decoded, [topic_info(ct) for ct in parsed.values()], problems)
+    rec = Recording(path, FORMAT, decoded, [topic_info(ct) for ct in parsed.values()], problems)
+    if log_clock(rec) == "mixed":
+        rec.problems.append(
+            f"{TIME_COLUMN} is relative (s since the bag's start) in some files and absolute in others: "
+            "their times cannot be compared"
+        )
+    return rec
 
 
 def header_stamps(dt: DecodedTopic) -> np.ndarray | None:
@@ -479,10 +509,12 @@ def header_stamps(dt: DecodedTopic) -> np.ndarray | None:
 def bag_start_ns(rec: Recording) -> int | None:
     """The bag's absolute start time (ns since 1970), estimated from the header-stamped topics.
 
-    ``median(header stamp - rosbagTimestamp)`` over every row with a positive stamp. It equals the bag's
-    start when messages are stamped as they are recorded; a publisher's latency makes it early by that much.
-    None when no topic has header stamps.
+    On the relative clock: ``median(header stamp - rosbagTimestamp)`` over every row with a positive stamp.
+    It equals the bag's start when messages are stamped as they are recorded; a publisher's latency makes it
+    early by that much. None when no topic has header stamps. On the absolute clock: the first log time.
     """
+    if log_clock(rec) == "absolute":
+        return min(int(dt.log_ns.min()) for dt in rec.topics.values() if dt.count)
     diffs = []
     for dt in rec.topics.values():
         st = header_stamps(dt)

@@ -123,12 +123,18 @@ def _add_csv_columns(out: dict[str, Any], csv_topics: dict[str, Any]) -> None:
         entry["columns"] = [{"name": c.name or c.csv_name, "csv": c.csv_name, "type": c.kind} for c in ct.columns]
     rec = Recording(Path(out["path"]), "bag2csv", {t: ct.decoded for t, ct in csv_topics.items()}, [])
     start = bag2csv.bag_start_ns(rec)
+    kind = bag2csv.log_clock(rec)
     out["clock"] = {
-        "log": "rosbagTimestamp: seconds since the bag's start (start_s, end_s, log_ns)",
+        "log_clock": kind,
+        "log": {
+            "relative": "rosbagTimestamp: seconds since the bag's start (start_s, end_s, log_ns)",
+            "absolute": "rosbagTimestamp: since 1970 (start_s, end_s, log_ns)",
+        }.get(kind, f"rosbagTimestamp: {kind}"),
         "header": "secs/nsecs: absolute (since 1970)",
         "header_topics": sorted(t for t, ct in csv_topics.items() if bag2csv.header_stamps(ct.decoded) is not None),
         "bag_start_ns": start,
-        "bag_start_note": "median(header stamp - rosbagTimestamp); None without header stamps",
+        "bag_start_note": "relative clock: median(header stamp - rosbagTimestamp), None without header stamps; "
+        "absolute clock: the first log time",
     }
 
 
