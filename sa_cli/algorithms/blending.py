@@ -66,3 +66,44 @@ def blend(u_h: np.ndarray, u_r: np.ndarray, alpha_: np.ndarray | float) -> np.nd
     """
     a = np.asarray(alpha_, dtype=float)[..., None]
     return (1.0 - a) * np.asarray(u_h, dtype=float) + a * np.asarray(u_r, dtype=float)
+
+
+def pad_goals(goal_sets: list[np.ndarray] | tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Stack per-trial goal arrays into one padded batch (the one goal padding of replay and simulation).
+
+    Args:
+        goal_sets: per trial, a (G_i, 7) array of goal poses (position, quaternion x y z w).
+
+    Returns:
+        (goals (B, G_max, 7), mask (B, G_max)): padding goals are the identity pose at the origin and
+        masked out (``mask`` False).
+    """
+    b = len(goal_sets)
+    g = max((int(np.asarray(s).shape[0]) for s in goal_sets), default=0)
+    goals = np.zeros((b, g, 7))
+    goals[..., 6] = 1.0
+    mask = np.zeros((b, g), dtype=bool)
+    for i, s in enumerate(goal_sets):
+        n = int(np.asarray(s).shape[0])
+        goals[i, :n] = s
+        mask[i, :n] = True
+    return goals, mask
+
+
+def assisted_command(u_h: np.ndarray, u_r: np.ndarray, alpha_: np.ndarray, active: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """One step of shared control: α (zero where not ``active``) and u = (1 − α) u_h + α u_r (eq. 6.11).
+
+    Args:
+        u_h: (B, 6) user commands.
+        u_r: (B, 6) autonomy commands toward g*.
+        alpha_: (B,) α from :func:`alpha`.
+        active: (B,) trials still running (None: all).
+
+    Returns:
+        (u (B, 6), α (B,)).
+    """
+    a = np.asarray(alpha_, dtype=float)
+    if active is not None:
+        a = np.where(active, a, 0.0)
+    return blend(u_h, u_r, a), a

@@ -120,10 +120,11 @@ def trial(
                                         interface=interface, group=group, assistance=assistance, beta=beta,
                                         seed=seed, traits=traits)
     write_trials(out, [tr], fmt=fmt, force=force)
-    reached = next((e.t for e in tr.events if e.kind == "goal_reached"), None)
+    from sa_cli.stats.metrics import goal_reached_time, mode_switches
+
     summary = {
-        "out": str(out), "trial_id": tr.trial_id, "duration_s": tr.duration, "goal_reached_s": reached,
-        "mode_switches": int((tr.mode[1:] != tr.mode[:-1]).sum()), "subject": subject.as_row(),
+        "out": str(out), "trial_id": tr.trial_id, "duration_s": tr.duration, "goal_reached_s": goal_reached_time(tr),
+        "mode_switches": mode_switches(tr.mode), "subject": subject.as_row(),
     }
     if json_out:
         print_json(summary)

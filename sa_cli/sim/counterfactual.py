@@ -33,6 +33,7 @@ from sa_cli.algorithms.interfaces import layout
 from sa_cli.errors import ConfigError, SimulationError
 from sa_cli.replay.trial import Trial
 from sa_cli.sim.kinematics import EndEffector, Workspace, pose_error
+from sa_cli.stats.metrics import goal_reached_time, mode_switches, path_length
 
 ASSUMPTION = "the user's commands are replayed, not re-generated"
 
@@ -93,14 +94,6 @@ class CounterfactualResult:
         return self.counterfactual_completion_s - self.recorded_completion_s
 
 
-def _path_length(x: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(x, axis=0), axis=1).sum()) if len(x) > 1 else 0.0
-
-
-def _switches(mode: np.ndarray) -> int:
-    return int(np.count_nonzero(np.diff(mode))) if len(mode) > 1 else 0
-
-
 def _final_goal(trial: Trial) -> int:
     known = trial.true_goal[trial.true_goal >= 0]
     if known.size == 0:
@@ -109,19 +102,21 @@ def _final_goal(trial: Trial) -> int:
 
 
 def recorded_completion(trial: Trial, pos_tol_m: float, rot_tol_deg: float) -> tuple[float, int | None]:
-    """Completion time (s) and step of the recording: its `goal_reached` event, else the first step
-    within tolerance of the final goal; (NaN, None) when it never got there."""
-    for ev in trial.events:
-        if ev.kind == "goal_reached":
-            k = int(np.searchsorted(trial.t, ev.t - 1e-9))
-            return float(ev.t), min(k, trial.n_steps - 1)
+    """Completion time (s from the first step) and step of the recording: its `goal_reached` event
+    (`sa_cli.stats.metrics.goal_reached_time`, as the study metrics), else the first step within tolerance
+    of the final goal (the test the counterfactual arm is held to); (NaN, None) when it never got there."""
+    reached = goal_reached_time(trial)
+    if reached is not None:
+        t_abs = reached + float(trial.t[0])
+        k = int(np.searchsorted(trial.t, t_abs - 1e-9))
+        return reached, min(k, trial.n_steps - 1)
     g = _final_goal(trial)
     err = pose_error(trial.x, trial.q, trial.goals[g][None, :])
     ok = (np.linalg.norm(err[:, :3], axis=1) <= pos_tol_m) & (np.linalg.norm(err[:, 3:], axis=1)
                                                               <= np.radians(rot_tol_deg))
     if ok.any():
         k = int(np.argmax(ok))
-        return float(trial.t[k]), k
+        return float(trial.t[k] - trial.t[0]), k
     return float("nan"), None
 
 
@@ -154,18 +149,13 @@ def run_counterfactual(
     if betas is not None and len(betas) != b:
         raise ConfigError(f"{len(betas)} betas for {b} trials")
     n_max = max(tr.n_steps for tr in trials)
-    g_max = max(tr.n_goals for tr in trials)
-    goals = np.zeros((b, g_max, 7))
-    goals[..., 6] = 1.0
-    mask = np.zeros((b, g_max), bool)
+    goals, mask = blending.pad_goals([tr.goals for tr in trials])
     u_h = np.zeros((b, n_max, 6))
     dof = np.ones((b, n_max, 6), bool)
     dt = np.zeros((b, n_max))
     length = np.array([tr.n_steps for tr in trials])
     final = np.array([_final_goal(tr) for tr in trials])
     for i, tr in enumerate(trials):
-        goals[i, : tr.n_goals] = tr.goals
-        mask[i, : tr.n_goals] = True
         u_h[i, : tr.n_steps] = tr.u_h
         try:
             lay = layout(tr.info.interface)
@@ -203,9 +193,8 @@ def run_counterfactual(
         _, g_star, conf = est.step(ee.x, ee.q, u_h[:, k], dof[:, k], active)
         u_r_all = policy.autonomy_commands(ee.x, ee.q, goals, mask, cfg.inference.policy)
         u_r = u_r_all[rows, g_star]
-        a = np.where(active, blending.alpha(conf, cfg.inference.blend), 0.0)
+        u, a = blending.assisted_command(u_h[:, k], u_r, blending.alpha(conf, cfg.inference.blend), active)
         alphas[:, k] = a
-        u = blending.blend(u_h[:, k], u_r, a)
         # One integration per step with each trial's own dt (the integrator takes a scalar dt).
         for d in np.unique(dt[active, k]):
             sel = active & (dt[:, k] == d)
@@ -219,10 +208,10 @@ def run_counterfactual(
         out.append(CounterfactualResult(
             trial_id=tr.trial_id, subject=tr.info.subject, stage=tr.info.stage, assistance=tr.info.assistance,
             method=cfg.method, recorded_completion_s=rec_t,
-            counterfactual_completion_s=float(tr.t[cf_k]) if cf_k >= 0 else float("nan"),
-            recorded_path_m=_path_length(tr.x[:rec_end]), counterfactual_path_m=_path_length(xs[i, :cf_end]),
-            recorded_mode_switches=_switches(tr.mode[:rec_end]),
-            counterfactual_mode_switches=_switches(tr.mode[:cf_end]),
+            counterfactual_completion_s=float(tr.t[cf_k] - tr.t[0]) if cf_k >= 0 else float("nan"),
+            recorded_path_m=path_length(tr.x[:rec_end]), counterfactual_path_m=path_length(xs[i, :cf_end]),
+            recorded_mode_switches=mode_switches(tr.mode[:rec_end]),
+            counterfactual_mode_switches=mode_switches(tr.mode[:cf_end]),
             recorded_reached=rec_k is not None, counterfactual_reached=cf_k >= 0,
             final_goal=tr.goal_names[final[i]], x=xs[i, :cf_end].copy(), alpha=alphas[i, :cf_end].copy(),
         ))

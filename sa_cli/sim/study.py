@@ -408,16 +408,11 @@ class OnlineAssistant:
 
     def __init__(self, specs: Sequence[TrialSpec], method: str | Sequence[str], cfg: Any,
                  beta: float | None = None) -> None:
+        from sa_cli.algorithms.blending import pad_goals
         from sa_cli.algorithms.inference.online import OnlineEstimator
 
         n = len(specs)
-        g_max = max(s.goals.shape[0] for s in specs)
-        self.goals = np.zeros((n, g_max, 7))
-        self.goals[..., 6] = 1.0
-        self.goal_mask = np.zeros((n, g_max), dtype=bool)
-        for i, s in enumerate(specs):
-            self.goals[i, : s.goals.shape[0]] = s.goals
-            self.goal_mask[i, : s.goals.shape[0]] = True
+        self.goals, self.goal_mask = pad_goals([s.goals for s in specs])
         methods = [method] * n if isinstance(method, str) else list(method)
         self.estimators = []
         for name in dict.fromkeys(methods):
@@ -511,10 +506,9 @@ def likert_rows(
 
 
 def _completion(tr: Trial) -> float:
-    for e in tr.events:
-        if e.kind == "goal_reached":
-            return float(e.t)
-    return tr.duration
+    from sa_cli.stats.metrics import completion_time
+
+    return completion_time(tr)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from sa_cli.algorithms.blending import assisted_command, pad_goals
 from sa_cli.algorithms.interfaces import SNP_LABELS, Layout, SnpThresholds, classify_pressure, layout
 from sa_cli.errors import SimulationError
 from sa_cli.replay.trial import GoalChange, Trial, TrialEvent, TrialInfo
@@ -266,16 +267,11 @@ def simulate_trials(
     snp = traits.interface in ("snp", "headarray")
     dt = cfg.dt
     bsz = len(specs)
-    g_max = max(s.goals.shape[0] for s in specs)
     n_steps_max = int(round(cfg.max_trial_s * cfg.rate_hz)) + 2
-    goals = np.zeros((bsz, g_max, 7))
-    goals[..., 6] = 1.0
-    goal_mask = np.zeros((bsz, g_max), dtype=bool)
-    for i, s in enumerate(specs):
+    for s in specs:
         if s.goals.ndim != 2 or s.goals.shape[1] != 7:
             raise SimulationError(f"trial {s.trial_id}: goals must be (G, 7)")
-        goals[i, : s.goals.shape[0]] = s.goals
-        goal_mask[i, : s.goals.shape[0]] = True
+    goals, goal_mask = pad_goals([s.goals for s in specs])
     cur_goal = np.array([s.goal for s in specs], dtype=np.int64)
     change_to = np.array([s.change_to for s in specs], dtype=np.int64)
     change_at = np.array([s.change_at for s in specs])
@@ -306,7 +302,7 @@ def simulate_trials(
 
     n_axes = 1 if snp else 3
     n_buttons = 1 if snp else 3  # snp: [goal_change]; joystick: [next, previous, goal_change]
-    buf = _Buffers(bsz, n_steps_max, g_max, n_axes, n_buttons)
+    buf = _Buffers(bsz, n_steps_max, goals.shape[1], n_axes, n_buttons)
 
     mode = np.zeros(bsz, dtype=np.int64)
     busy_until = np.full(bsz, traits.reaction_s)
@@ -503,8 +499,7 @@ def simulate_trials(
         u_robot = u_h.copy()
         for idx, helper in groups:
             step = helper.step(ee.x[idx], ee.q[idx], u_h[idx], mode_mask[idx])
-            a = np.where(live[idx], step.alpha, 0.0)
-            u_robot[idx] = (1.0 - a)[:, None] * u_h[idx] + a[:, None] * step.u_r
+            u_robot[idx], _ = assisted_command(u_h[idx], step.u_r, step.alpha, live[idx])
             buf.alpha[idx, k], buf.confidence[idx, k] = step.alpha, step.confidence
             buf.predicted[idx, k], buf.u_r[idx, k] = step.predicted_goal, step.u_r
             buf.belief[idx, k, : step.belief.shape[1]] = step.belief

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from sa_cli.algorithms.blending import pad_goals
 from sa_cli.algorithms.inference.base import StepInput
 from sa_cli.algorithms.interfaces import MODE_LAYOUTS, Layout
 
@@ -121,7 +122,8 @@ class TrialBatch:
         layouts = MODE_LAYOUTS if layouts is None else layouts
         b = len(trials)
         t_len = max((tr.t.shape[0] for tr in trials), default=0)
-        g = max((tr.goals.shape[0] for tr in trials), default=0)
+        goals, goal_mask = pad_goals([tr.goals for tr in trials])
+        g = goals.shape[1]
         t = np.zeros((b, t_len))
         x = np.zeros((b, t_len, 3))
         q = np.zeros((b, t_len, 4))
@@ -129,9 +131,6 @@ class TrialBatch:
         u_h = np.zeros((b, t_len, 6))
         dof = np.ones((b, t_len, 6), bool)
         valid = np.zeros((b, t_len), bool)
-        goals = np.zeros((b, g, 7))
-        goals[..., 6] = 1.0
-        goal_mask = np.zeros((b, g), bool)
         true_goal = np.full((b, t_len), -1, np.int64)
         logged = [getattr(tr, "belief", None) for tr in trials]
         belief = np.full((b, t_len, g), np.nan) if any(v is not None for v in logged) else None
@@ -147,8 +146,6 @@ class TrialBatch:
                 if lay is not None:
                     dof[i, :n] = lay.twist_mask(tr.mode)
             valid[i, :n] = True
-            goals[i, :ng] = tr.goals
-            goal_mask[i, :ng] = True
             if belief is not None and logged[i] is not None:
                 belief[i, :n, :ng] = logged[i]
         return cls(
