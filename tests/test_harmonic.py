@@ -358,6 +358,20 @@ def test_p_goal_count_differs(tree: tuple[Path, list[RunSpec]], tmp_path: Path) 
         load_trials(run, topic_map="harmonic", use_cache=False)
 
 
+def test_no_p_goal_columns_and_null_stated_goal(tree: tuple[Path, list[RunSpec]], tmp_path: Path) -> None:
+    top, _ = tree
+    run = _copy_run(top, "p102/calib/001", tmp_path)
+    path = run / "text_data" / "assistance_info.csv"
+    df = pd.read_csv(path)
+    df.drop(columns=["p_goal_0", "p_goal_1", "p_goal_2"]).to_csv(path, index=False)  # nothing logged
+    morsel = run / "text_data" / "morsel.yaml"
+    morsel.write_text(morsel.read_text().replace("stated_goal: 0", "stated_goal: null"))
+    with pytest.warns(UserWarning, match="stated_goal is null; true goal unknown"):
+        (tr,) = load_trials(run, topic_map="harmonic", use_cache=False)
+    assert tr.belief is None and tr.u_robot is not None
+    assert np.all(tr.true_goal == -1) and tr.info.initial_goal == ""
+
+
 def test_replay_skips_invalid_run_and_lists_bad(tree: tuple[Path, list[RunSpec]], tmp_path: Path) -> None:
     top, _ = tree
     root = tmp_path / "h"

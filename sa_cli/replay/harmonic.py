@@ -148,7 +148,7 @@ class Morsels:
 
     indices: tuple[int, ...]
     transforms: dict[int, np.ndarray | None]
-    stated_goal: int
+    stated_goal: int | None
     goal_success: bool | None
     any_success: bool | None
 
@@ -185,12 +185,15 @@ def read_morsels(run: Path) -> Morsels:
         transforms[int(m.group(1))] = mat
     if not transforms:
         raise SchemaError("no morsel<i> keys", path)
+    if "stated_goal" not in doc:
+        raise SchemaError("no stated_goal", path)
+    raw = doc["stated_goal"]
     try:
-        stated = int(doc["stated_goal"])
-    except KeyError:
-        raise SchemaError("no stated_goal", path) from None
+        stated = None if raw is None else int(raw)
     except (TypeError, ValueError):
-        raise SchemaError(f"stated_goal is not an integer: {doc['stated_goal']!r}", path) from None
+        raise SchemaError(f"stated_goal is not an integer: {raw!r}", path) from None
+    if isinstance(raw, float) and raw != stated:
+        raise SchemaError(f"stated_goal is not an integer: {raw!r}", path)
 
     def flag(key: str) -> bool | None:
         v = doc.get(key)
@@ -292,7 +295,7 @@ def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float]:
         for i in morsels.indices:
             mat = morsels.transforms[i]
             cols[f"morsel{i}"] = (np.full((1, 16), np.nan) if mat is None else mat.reshape(1, 16)).astype(float)
-        cols["stated_goal"] = np.array([morsels.stated_goal], np.int64)
+        cols["stated_goal"] = np.array([-1 if morsels.stated_goal is None else morsels.stated_goal], np.int64)
         for key in ("goal_success", "any_success"):
             v = getattr(morsels, key)
             cols[key] = np.array([-1 if v is None else int(v)], np.int64)
@@ -525,16 +528,18 @@ def build_trials(rec: Any, topic_map: Any, cfg: Any) -> list[Any]:
         kw["u_robot"] = rs.hold(ats, _columns(at, [f"{af}_{s}" for s in TWIST_SUFFIXES], run)[aidx], grid, snap,
                                 timeout)
     bt, bf = stream("assistance", False)
+    found: list[int] = []
     if bt is not None:
         prefix = re.compile(rf"{re.escape(bf or 'p_goal')}_(\d+)")
         found = sorted(int(m.group(1)) for c in bt.cols if (m := prefix.fullmatch(c)))
-        if len(found) != len(indices) or found != list(range(len(found))):
+        if found and (len(found) != len(indices) or found != list(range(len(found)))):
             cols_ = ", ".join(f"{bf or 'p_goal'}_{i}" for i in found) or "none"
             raise SchemaError(
                 f"{_file_of(bt.topic)}: {len(found)} {bf or 'p_goal'} column(s) ({cols_}) for {len(indices)} morsel "
                 f"key(s) in {MORSEL_FILE} ({', '.join(f'morsel{i}' for i in indices)})", run)
         if found and indices != list(range(len(indices))):
             raise SchemaError(f"morsel keys {indices} are not morsel0..morsel{len(indices) - 1}", run / MORSEL_FILE)
+    if bt is not None and found:  # no p_goal columns at all: nothing logged (belief None)
         bts, bidx = window(bt)
         # p_goal_i belongs to morsel{i}: columns taken by index, the null morsels' dropped
         p_all = _columns(bt, [f"{bf or 'p_goal'}_{i}" for i in indices], run)[bidx]
@@ -559,9 +564,10 @@ def build_trials(rec: Any, topic_map: Any, cfg: Any) -> list[Any]:
     participant, kind, number = run_labels(run)
     stage, assistance = assistance_of(control_mode)
     stated = int(mc["stated_goal"][0])
-    stated_name = f"morsel{stated}"
+    stated_name = f"morsel{stated}" if stated >= 0 else ""
     if stated_name not in goal_names:
-        warnings.warn(f"{run}: stated_goal {stated} is not a non-null morsel; true goal unknown", stacklevel=2)
+        what = f"stated_goal {stated} is not a non-null morsel" if stated >= 0 else "stated_goal is null"
+        warnings.warn(f"{run}: {what}; true goal unknown", stacklevel=2)
     gs, anys = int(mc["goal_success"][0]), int(mc["any_success"][0])
     defaults = dict(topic_map.defaults)
     info = TrialInfo(
