@@ -9,6 +9,7 @@ dataclasses, and dotted overrides (``rbii.kappa=0.4``) come from the command lin
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -33,12 +34,49 @@ def load_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
     """
     path = Path(path)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        if path.is_dir():
+            raise ConfigError(f"{what} is a directory, not a TOML file", path)
+        size = path.stat().st_size
+        if size > MAX_TOML_BYTES:
+            raise ConfigError(f"{what} of {size:,} bytes is too large for a TOML file", path)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"{what} not found", path) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what}: {exc.strerror}", path) from None
+    return parse_toml(data, path, what)
+
+
+MAX_TOML_BYTES = 16 << 20  # configs, designs and topic maps are a few KB
+
+
+def parse_toml(data: bytes | str, path: str | Path | None = None, what: str = "config file") -> dict[str, Any]:
+    """Parse TOML text or bytes; every way it can be wrong is one `ConfigError` naming `path`.
+
+    Handles what `tomllib` itself does not turn into `TOMLDecodeError`: UTF-16 (a BOM) and other
+    non-UTF-8 or binary files, and nesting so deep that the parser recurses out of stack.
+
+    Raises:
+        ConfigError: not UTF-8 text, binary, too deeply nested, or invalid TOML.
+    """
+    if isinstance(data, bytes):
+        if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+            raise ConfigError(f"{what} is UTF-16 text; save it as UTF-8", path)
+        if b"\0" in data:
+            raise ConfigError(f"{what} is a binary file, not TOML text", path)
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{what} is not UTF-8 text (byte {exc.start})", path) from None
+    else:
+        text = data
+    text = text.removeprefix("\ufeff")
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"invalid TOML: {exc}", path) from None
+    except RecursionError:
+        raise ConfigError(f"{what} nests tables/arrays too deeply", path) from None
 
 
 def _coerce(value: Any, hint: Any, where: str) -> Any:
@@ -71,6 +109,8 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(value):  # nan / inf in TOML: never a usable rate, scale, height or κ
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
         return float(value)
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -165,6 +205,9 @@ def build_config(
 def replace(obj: C, **changes: Any) -> C:
     """`dataclasses.replace` that re-runs validation."""
     new = dataclasses.replace(obj, **changes)  # type: ignore[type-var]
+    for key, value in changes.items():  # command-line values (--rate inf, --camera-height nan) as from TOML
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
     validate = getattr(new, "validate", None)
     if callable(validate):
         validate()

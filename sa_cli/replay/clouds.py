@@ -74,14 +74,17 @@ def read_cloud(
     suffix = p.suffix.lower()
     if p.is_dir() or suffix in RECORDING_SUFFIXES or topic is not None:
         return read_cloud_message(p, topic=topic or "/sa/cloud", index=index, time=time, units=units)
-    if suffix == ".pcd":
-        cloud = read_pcd(p, units=units)
-    elif suffix == ".ply":
-        cloud = read_ply(p, units=units)
-    elif suffix == ".npz":
-        cloud = read_npz(p, units=units)
-    else:
+    readers = {".pcd": read_pcd, ".ply": read_ply, ".npz": read_npz}
+    if suffix not in readers:
         raise CloudError(f"unknown cloud format {suffix!r} (expected .pcd, .ply, .npz or a recording)", p)
+    try:
+        cloud = readers[suffix](p, units=units)
+    except CloudError:
+        raise
+    except Exception as exc:  # whatever else a malformed file makes numpy or a parser raise: one line
+        text = str(exc).splitlines()[0] if str(exc) else ""
+        raise CloudError(f"cannot read {suffix[1:].upper()}: {type(exc).__name__}{': ' + text if text else ''}",
+                         p) from None
     if len(cloud) == 0:
         raise CloudError(f"no finite points ({cloud.nan_dropped} NaN points dropped)", p)
     return cloud
@@ -116,24 +119,216 @@ def _from_structured(arr: np.ndarray, shape: tuple[int, int] | None, units: str,
         raise CloudError(str(exc), source) from None
 
 
-def read_pcd(path: str | Path, *, units: str = "auto") -> Cloud:
-    """Read a PCD file (v0.5–0.7; ascii, binary or binary_compressed) with pypcd4.
+_PCD_SIZES = {"F": (4, 8), "I": (1, 2, 4, 8), "U": (1, 2, 4, 8)}
+_PCD_KEYS = ("VERSION", "FIELDS", "COLUMNS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
+MAX_PCD_HEADER = 64 << 10
+
+
+@dataclasses.dataclass(frozen=True)
+class PcdHeader:
+    """The parsed, checked header of a PCD file (v0.5–0.7)."""
+
+    fields: tuple[str, ...]
+    sizes: tuple[int, ...]
+    types: tuple[str, ...]
+    counts: tuple[int, ...]
+    width: int
+    height: int
+    points: int
+    data: str  # ascii | binary | binary_compressed
+    body_start: int  # byte offset of the data
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The packed little-endian point record (sub-arrays for COUNT > 1; padding fields renamed)."""
+        names: list[str] = []
+        for k, name in enumerate(self.fields):
+            names.append(f"_pad{k}" if name == "_" or name in names else name)
+        fmts = [(f"<{t.lower() if t != 'F' else 'f'}{n}", (c,)) if c > 1 else f"<{t.lower() if t != 'F' else 'f'}{n}"
+                for t, n, c in zip(self.types, self.sizes, self.counts, strict=True)]
+        return np.dtype({"names": names, "formats": fmts})
+
+
+def parse_pcd_header(raw: bytes, path: str | Path) -> PcdHeader:
+    """Parse and check a PCD header: one `CloudError` line for each way it can be wrong.
 
     Raises:
-        CloudError: the header or data cannot be parsed.
+        CloudError: missing or unknown keys, FIELDS/SIZE/TYPE/COUNT of different lengths, sizes a type
+            cannot have, non-positive WIDTH/HEIGHT, POINTS contradicting WIDTH × HEIGHT, unknown DATA.
     """
-    import pypcd4
+    keys: dict[str, list[str]] = {}
+    pos = 0
+    while True:
+        nl = raw.find(b"\n", pos)
+        if nl < 0 or nl > MAX_PCD_HEADER:
+            raise CloudError("PCD header has no DATA line (not a PCD file, or truncated)", path)
+        line = raw[pos:nl].decode("ascii", errors="replace").strip()
+        pos = nl + 1
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split()
+        key = parts[0].upper()
+        if key not in _PCD_KEYS:
+            raise CloudError(f"PCD header: unknown line {line[:60]!r}", path)
+        keys[key] = parts[1:]
+        if key == "DATA":
+            break
+    fields = tuple(keys.get("FIELDS") or keys.get("COLUMNS") or ())
+    if not fields:
+        raise CloudError("PCD header has no FIELDS", path)
 
+    def ints(key: str, default: list[str] | None = None) -> tuple[int, ...]:
+        vals = keys.get(key, default)
+        if vals is None:
+            raise CloudError(f"PCD header has no {key}", path)
+        try:
+            out = tuple(int(v) for v in vals)
+        except ValueError:
+            raise CloudError(f"PCD header: {key} {' '.join(vals)[:60]!r} is not a list of integers", path) from None
+        return out
+
+    sizes = ints("SIZE")
+    types = tuple(t.upper() for t in keys.get("TYPE", ()))
+    counts = ints("COUNT", ["1"] * len(fields))
+    lengths = {"FIELDS": len(fields), "SIZE": len(sizes), "TYPE": len(types), "COUNT": len(counts)}
+    if len(set(lengths.values())) != 1:
+        raise CloudError(
+            "PCD header: FIELDS, SIZE, TYPE and COUNT differ in length ("
+            + ", ".join(f"{k} {v}" for k, v in lengths.items()) + ")", path)
+    for name, t, n, c in zip(fields, types, sizes, counts, strict=True):
+        if t not in _PCD_SIZES:
+            raise CloudError(f"PCD header: field {name} has TYPE {t!r} (expected F, I or U)", path)
+        if n not in _PCD_SIZES[t]:
+            raise CloudError(f"PCD header: field {name} has TYPE {t} with SIZE {n} (allowed: {_PCD_SIZES[t]})", path)
+        if not 1 <= c <= 4096:
+            raise CloudError(f"PCD header: field {name} has COUNT {c}", path)
+    (width,) = ints("WIDTH")[:1] or (0,)
+    (height,) = ints("HEIGHT", ["1"])[:1] or (0,)
+    if width < 1 or height < 1:
+        raise CloudError(f"PCD header: WIDTH {width} and HEIGHT {height} must be >= 1", path)
+    points = ints("POINTS", [str(width * height)])[:1]
+    if not points or points[0] != width * height:
+        raise CloudError(
+            f"PCD header: POINTS {points[0] if points else '(none)'} contradicts WIDTH × HEIGHT = {width} × {height}",
+            path)
+    data = (keys.get("DATA") or [""])[0].lower()
+    if data not in ("ascii", "binary", "binary_compressed"):
+        raise CloudError(f"PCD header: DATA {data!r} (expected ascii, binary or binary_compressed)", path)
+    return PcdHeader(fields, sizes, types, counts, width, height, points[0], data, pos)
+
+
+def _pcd_body(raw: bytes, h: PcdHeader, path: str | Path) -> np.ndarray:
+    """The points of a PCD body as a structured array, checked against the header's POINTS."""
+    dtype = h.dtype
+    step = dtype.itemsize
+    need = h.points * step
+    body = memoryview(raw)[h.body_start:]
+    if h.data == "binary":
+        have = len(body) // step
+        if have < h.points:
+            raise CloudError(f"binary PCD truncated: data holds {have} of the {h.points} points the header declares",
+                             path)
+        if have > h.points:
+            raise CloudError(f"binary PCD: data holds {have} points, the header declares {h.points} (POINTS/WIDTH/"
+                             "HEIGHT or SIZE contradict the data)", path)
+        return np.frombuffer(body, dtype=dtype, count=h.points).copy()
+    if h.data == "binary_compressed":
+        from sa_cli.replay.mcap_io import max_chunk_bytes
+
+        if len(body) < 8:
+            raise CloudError("binary_compressed PCD truncated before the size fields", path)
+        csize, usize = (int(v) for v in np.frombuffer(body[:8], "<u4"))
+        if usize != need:
+            raise CloudError(f"binary_compressed PCD declares {usize} bytes of points, the header's "
+                             f"{h.points} points × {step} bytes need {need}", path)
+        if need > max_chunk_bytes():
+            raise CloudError(f"PCD of {need:,} bytes of points is above the cap of {max_chunk_bytes():,} "
+                             "(SA_MAX_CHUNK_BYTES)", path)
+        if len(body) - 8 < csize:
+            raise CloudError(f"binary_compressed PCD truncated: {len(body) - 8} of {csize} compressed bytes", path)
+        import lzf
+
+        try:
+            flat = lzf.decompress(bytes(body[8: 8 + csize]), need + 1) if need else b""
+        except Exception as exc:
+            raise CloudError(f"binary_compressed PCD data does not decompress ({exc})", path) from None
+        if flat is None or len(flat) != need:
+            raise CloudError(f"binary_compressed PCD decompresses to {0 if flat is None else len(flat)} of the "
+                             f"{need} bytes declared", path)
+        out = np.empty(h.points, dtype=dtype)
+        off = 0
+        for name in dtype.names or ():  # column-major: every point's value of one field, field after field
+            ft = dtype[name]
+            n = h.points * ft.itemsize
+            out[name] = np.frombuffer(flat, dtype=ft.base, count=h.points * max(1, int(np.prod(ft.shape))),
+                                      offset=off).reshape((h.points, *ft.shape))
+            off += n
+        return out
+    text = bytes(body).decode("ascii", errors="replace")
+    rows = [r for r in text.splitlines() if r.strip()]
+    if len(rows) != h.points:
+        what = "truncated" if len(rows) < h.points else "has extra rows"
+        raise CloudError(f"ascii PCD {what}: {len(rows)} rows, the header declares {h.points} points", path)
+    ncol = sum(h.counts)
+    try:
+        table = np.array([r.split() for r in rows], dtype=np.float64) if rows else np.zeros((0, ncol))
+    except ValueError:
+        bad = next((k for k, r in enumerate(rows) if len(r.split()) != ncol), None)
+        detail = f"row {bad} has {len(rows[bad].split())} values, expected {ncol}" if bad is not None else \
+            "a value is not a number"
+        raise CloudError(f"ascii PCD: {detail}", path) from None
+    if table.ndim != 2 or table.shape[1] != ncol:
+        raise CloudError(f"ascii PCD rows have {table.shape[-1] if table.ndim == 2 else '?'} values, expected {ncol}",
+                         path)
+    out = np.empty(h.points, dtype=dtype)
+    col = 0
+    for name, c in zip(dtype.names or (), h.counts, strict=True):
+        out[name] = table[:, col] if c == 1 else table[:, col: col + c]
+        col += c
+    return out
+
+
+def _check_float64(arr: np.ndarray, h: PcdHeader, path: str | Path) -> None:
+    """Refuse SIZE 8 float fields whose values look like float32 data read as float64."""
+    for name, t, n in zip(arr.dtype.names or (), h.types, h.sizes, strict=True):
+        if t != "F" or n != 8 or name not in ("x", "y", "z") or h.data == "ascii":
+            continue
+        # Each 8-byte value read as two float32: for float32 data both halves are ordinary numbers (and the
+        # low one rarely zero); for real float64 data the low half is mantissa bits, an ordinary float32 in
+        # about one case in six, and zero for round values.
+        halves = np.ascontiguousarray(arr[name], dtype="<f8").view("<f4").reshape(-1, 2).astype(np.float64)
+        if not halves.size:
+            continue
+        mag = np.abs(halves)
+        with np.errstate(invalid="ignore"):
+            ordinary = (halves == 0) | ((mag >= 1e-6) & (mag <= 1e6))
+        if np.mean(ordinary.all(axis=1)) > 0.9 and np.mean(halves[:, 0] != 0) > 0.5:
+            raise CloudError(f"field {name} is declared SIZE 8 (float64), but its bytes read as float32 pairs "
+                             "(float32 data with a wrong SIZE 8?)", path)
+
+
+def read_pcd(path: str | Path, *, units: str = "auto") -> Cloud:
+    """Read a PCD file (v0.5–0.7; ascii, binary or binary_compressed).
+
+    The header is checked before any data is read (`parse_pcd_header`), and the data against it:
+    a binary file cut short, POINTS/WIDTH/HEIGHT that contradict the data, or float32 data declared
+    SIZE 8 are errors, not a smaller or garbled cloud.
+
+    Raises:
+        CloudError: the header or data are malformed or contradict each other (one line).
+    """
     p = Path(path)
     try:
-        pc = pypcd4.PointCloud.from_path(p)
-        arr = pc.pc_data
-        meta = pc.metadata
-    except Exception as exc:  # pypcd4 raises assorted errors on malformed files
-        raise CloudError(f"cannot read PCD: {type(exc).__name__}: {exc}", p) from None
-    arr = _split_counts(arr)
-    height, width = int(meta.height), int(meta.width)
-    shape = (height, width) if height > 1 and height * width == len(arr) else None
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise CloudError(f"cannot read PCD: {exc.strerror}", p) from None
+    try:
+        h = parse_pcd_header(raw, p)
+        arr = _split_counts(_pcd_body(raw, h, p))
+        _check_float64(arr, h, p)
+    except CloudError as exc:
+        raise CloudError(f"cannot read PCD: {exc.message}", p) from None
+    shape = (h.height, h.width) if h.height > 1 and h.height * h.width == len(arr) else None
     return _from_structured(arr, shape, units, str(p))
 
 
@@ -176,27 +371,43 @@ def read_ply(path: str | Path, *, units: str = "auto") -> Cloud:
     if not raw.startswith(b"ply"):
         raise CloudError("not a PLY file (no 'ply' magic)", p)
     end = raw.find(b"end_header")
-    if end < 0:
-        raise CloudError("PLY header has no end_header", p)
-    body_start = raw.index(b"\n", end) + 1
+    nl = raw.find(b"\n", end) if end >= 0 else -1
+    if end < 0 or nl < 0:
+        raise CloudError("PLY header has no end_header line", p)
+    body_start = nl + 1
     header = raw[:end].decode("ascii", errors="replace").splitlines()
     fmt = ""
     elements: list[tuple[str, int, list[tuple[str, str]]]] = []
-    for line in header:
+    for k, line in enumerate(header):
         parts = line.split()
-        if not parts:
+        if not parts or parts[0] in ("ply", "comment", "obj_info"):
             continue
+        bad = f"PLY header line {k + 1} {line.strip()[:60]!r}"
         if parts[0] == "format":
+            if len(parts) < 2:
+                raise CloudError(f"{bad}: no format given", p)
             fmt = parts[1]
         elif parts[0] == "element":
+            if len(parts) != 3 or not parts[2].isdigit():
+                raise CloudError(f"{bad}: expected 'element NAME COUNT'", p)
             elements.append((parts[1], int(parts[2]), []))
-        elif parts[0] == "property" and elements:
-            if parts[1] == "list":
+        elif parts[0] == "property":
+            if not elements:
+                raise CloudError(f"{bad}: property before any element", p)
+            if len(parts) >= 2 and parts[1] == "list":
+                if len(parts) != 5:
+                    raise CloudError(f"{bad}: expected 'property list COUNT_TYPE ITEM_TYPE NAME'", p)
                 elements[-1][2].append((parts[-1], "list"))
             else:
+                if len(parts) != 3:
+                    raise CloudError(f"{bad}: expected 'property TYPE NAME'", p)
                 if parts[1] not in _PLY_TYPES:
                     raise CloudError(f"unknown PLY property type {parts[1]!r}", p)
+                if any(n == parts[2] for n, _ in elements[-1][2]):
+                    raise CloudError(f"{bad}: property {parts[2]!r} repeated", p)
                 elements[-1][2].append((parts[2], _PLY_TYPES[parts[1]]))
+        else:
+            raise CloudError(f"{bad}: unknown header keyword", p)
     names = [e[0] for e in elements]
     if "vertex" not in names:
         raise CloudError("PLY file has no vertex element", p)

@@ -139,7 +139,15 @@ def _load_one(args: tuple[Path, dict[str, Any]]) -> tuple[list[Trial], str | Non
         try:
             trials, error = load_trials(path, **kwargs), None
         except SaError as exc:
-            trials, error = [], exc.message
+            # the message names another file when that file is the problem (a goals file, a topic map)
+            other = exc.path is not None and Path(exc.path).resolve() != Path(path).resolve()
+            trials, error = [], str(exc) if other else exc.message
+        except (MemoryError, RecursionError, OverflowError, ArithmeticError, LookupError, ValueError, TypeError,
+                AssertionError, EOFError, OSError, UnicodeError, AttributeError) as exc:
+            # a damaged recording can make a reader or decoder fail in ways no check foresaw: it is this
+            # file's problem, and the batch goes on (the message names the exception for a bug report)
+            text = str(exc).splitlines()[0] if str(exc) else ""
+            trials, error = [], f"unreadable ({type(exc).__name__}{': ' + text if text else ''})"
     return trials, error, [(w.category, str(w.message)) for w in caught]
 
 

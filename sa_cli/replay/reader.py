@@ -229,6 +229,9 @@ def decode_raw(rt: RawTopic, resolver: TypeResolver) -> DecodedTopic:
             cols = codec.decode_objects(resolver.store(rv), mt, plan, rt.payloads(), ros1=rv == 1)
         except Exception as exc:
             raise LogFormatError(f"{rt.topic}: messages do not decode as {mt}: {str(exc).splitlines()[0]}") from None
+    except Exception as exc:  # payloads that do not fit their type (truncated, bit-flipped): the topic's problem
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise LogFormatError(f"{rt.topic}: messages do not decode as {mt}: {text}") from None
     return DecodedTopic(rt.topic, mt, rt.log_ns, cols, rt.declared)
 
 

@@ -27,8 +27,8 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import math
 import re
-import tomllib
 import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -36,11 +36,13 @@ from typing import Any
 
 import numpy as np
 
+from sa_cli.config import load_toml
 from sa_cli.errors import ConfigError, SchemaError
 from sa_cli.replay import resample as rs
 from sa_cli.replay.reader import DecodedTopic, Recording
 from sa_cli.replay.trial import GoalChange, HumanPrediction, Trial, TrialEvent, TrialInfo
 from sa_cli.resources import schema_dir
+from sa_cli.safe_names import confined
 
 SIGNALS = (
     "trial",
@@ -158,12 +160,11 @@ def _load_topic_map(spec: str) -> TopicMap:
     else:
         names = sorted(p.stem for p in (schema_dir() / "topic-maps").glob("*.toml"))
         raise ConfigError(f"unknown topic map {str(spec)!r} (built-in: {', '.join(names)}; or give a TOML file)")
-    text = path.read_text()
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"invalid topic map: {exc}", path) from None
+    doc = load_toml(path, "topic map")
+    text = path.read_text(encoding="utf-8")
     head = doc.get("map", {})
+    if not isinstance(head, dict):
+        raise ConfigError("[map] must be a table", path)
     signals = dict(doc.get("signals", {}))
     unknown = set(signals) - set(SIGNALS)
     if unknown:
@@ -176,10 +177,18 @@ def _load_topic_map(spec: str) -> TopicMap:
         raise ConfigError(f"unknown [defaults] key(s): {', '.join(sorted(set(defaults) - info_fields))}", path)
     for k, v in list(signals.items()):
         if isinstance(v, str) and v.startswith("file:"):
-            fp = Path(v[5:])
-            signals[k] = f"file:{(path.parent / fp).resolve() if not fp.is_absolute() else fp}"
+            # a map's goals file lies beside the map (or below it): a shared map cannot read other files
+            signals[k] = f"file:{confined(path.parent, v[5:], f'signal {k}: file', path)}"
         elif not isinstance(v, (str, dict)):
             raise ConfigError(f"signal {k}: expected a topic string or a table", path)
+    pattern = str(head.get("robot_pattern", ""))
+    if pattern:
+        try:
+            compiled = re.compile(pattern)
+        except re.error as exc:
+            raise ConfigError(f"robot_pattern {pattern!r} is not a valid regular expression: {exc}", path) from None
+        if "robot" not in compiled.groupindex:
+            raise ConfigError(f"robot_pattern {pattern!r} needs a named group (?P<robot>...)", path)
     return TopicMap(
         str(head.get("name", path.stem)),
         signals,
@@ -201,12 +210,7 @@ def load_goals_file(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:
         ConfigError: missing file or bad entries.
     """
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError("goals file not found", path) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"invalid goals file: {exc}", path) from None
+    doc = load_toml(path, "goals file")
     entries = doc.get("goal", [])
     if not isinstance(entries, list) or not entries:
         raise ConfigError("goals file needs [[goal]] entries with name and position", path)
@@ -221,6 +225,8 @@ def load_goals_file(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:
             raise ConfigError(f"goal {i}: needs name, position = [x, y, z], optional orientation", path) from None
         if len(pos) != 3 or len(ori) != 4:
             raise ConfigError(f"goal {i}: position needs 3 values and orientation 4", path)
+        if not all(math.isfinite(v) for v in pos + ori):
+            raise ConfigError(f"goal {i} ({name}): position and orientation must be finite, got {pos + ori}", path)
         names.append(name)
         rows.append(pos + ori)
     return tuple(names), np.array(rows, float)
@@ -315,7 +321,10 @@ def _filename_info(pattern: str, path: Path, defaults: dict[str, Any]) -> TrialI
         else:
             regex += re.escape(part)
     name = path.name if path.is_dir() else path.stem
-    m = re.fullmatch(regex, name)
+    try:
+        m = re.fullmatch(regex, name)
+    except re.error as exc:
+        raise ConfigError(f"topic map file-name pattern {pattern!r} is not usable: {exc}") from None
     values: dict[str, Any] = dict(defaults)
     if not m:
         warnings.warn(

@@ -61,12 +61,55 @@ def _sort_csr(owner: np.ndarray, index: np.ndarray, sqr: np.ndarray, n_query: in
     return Neighbourhoods(ptr=ptr, index=index[order].astype(np.int64), sqr_dist=sqr[order])
 
 
+MAX_NEIGHBOUR_PAIRS = 10_000_000  # default budget of (query, neighbour) pairs; env SA_MAX_NEIGHBOUR_PAIRS
+
+
+class NeighbourhoodCapWarning(UserWarning):
+    """Radius neighbourhoods held more pairs than the budget; each was cut to its nearest points."""
+
+
+def max_neighbour_pairs() -> int:
+    """The pair budget of one radius search: ``$SA_MAX_NEIGHBOUR_PAIRS`` or `MAX_NEIGHBOUR_PAIRS`."""
+    import os
+
+    text = os.environ.get("SA_MAX_NEIGHBOUR_PAIRS", "").strip()
+    try:
+        return max(1, int(float(text))) if text else MAX_NEIGHBOUR_PAIRS
+    except (ValueError, OverflowError):
+        return MAX_NEIGHBOUR_PAIRS
+
+
 def _radius_pairs(
-    surface: np.ndarray, queries: np.ndarray, radius: float, tree: cKDTree | None
+    surface: np.ndarray, queries: np.ndarray, radius: float, tree: cKDTree | None, share: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(query index, surface index, distance) of every pair closer than `radius` (C speed)."""
+    """(query index, surface index, distance) of every pair closer than `radius` (C speed).
+
+    Memory is bounded: when the pairs would exceed `max_neighbour_pairs` (e.g. thousands of duplicate
+    points, where every point neighbours every other), each query keeps only its ``budget // M``
+    nearest neighbours within the radius (at least 32), and a `NeighbourhoodCapWarning` says so. Below
+    the budget (ordinary clouds) the result is the full radius search, as PCL's. `share` scales the
+    budget for callers that keep more per pair (the FLANN-order search).
+    """
     tree = cKDTree(surface) if tree is None else tree
-    pairs = cKDTree(queries).sparse_distance_matrix(tree, radius, output_type="ndarray")
+    qtree = cKDTree(queries)
+    budget = max(1, int(max_neighbour_pairs() * share))
+    if len(queries) * len(surface) > budget:
+        total = int(qtree.count_neighbors(tree, radius))  # counted node by node, nothing enumerated
+        if total > budget and len(queries):
+            import warnings
+
+            k = max(1, min(len(surface), max(32, budget // len(queries))))
+            warnings.warn(
+                f"radius {radius:g} m holds {total:,} neighbour pairs (budget {budget:,}, SA_MAX_NEIGHBOUR_PAIRS): "
+                f"each neighbourhood cut to its {k} nearest points (duplicate or extremely dense points?)",
+                NeighbourhoodCapWarning, stacklevel=3,
+            )
+            dist, idx = tree.query(queries, k=k, distance_upper_bound=float(np.nextafter(radius, np.inf)))
+            dist, idx = dist.reshape(len(queries), -1), idx.reshape(len(queries), -1)
+            keep = np.isfinite(dist) & (dist <= radius)
+            owner = np.broadcast_to(np.arange(len(queries))[:, None], dist.shape)[keep]
+            return owner.astype(np.int64), idx[keep].astype(np.int64), dist[keep]
+    pairs = qtree.sparse_distance_matrix(tree, radius, output_type="ndarray")
     return pairs["i"].astype(np.int64), pairs["j"].astype(np.int64), pairs["v"]
 
 
@@ -552,7 +595,8 @@ class FlannKdTree:
             (neighbour lists, float32 squared distances per entry).
         """
         q32 = np.asarray(queries, dtype=np.float32)
-        owner, index, _ = _radius_pairs(self.data.astype(np.float64), q32.astype(np.float64), radius * 1.0001, None)
+        owner, index, _ = _radius_pairs(self.data.astype(np.float64), q32.astype(np.float64), radius * 1.0001, None,
+                                        share=0.25)  # ~4x the memory per pair of a plain radius search
         diff = self.data[index] - q32[owner]
         sqr = (diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1]) + diff[:, 2] * diff[:, 2]
         keep = sqr < np.float32(radius * radius)
