@@ -93,13 +93,14 @@ def compare_tables(
         pr = predictions[predictions["method"] == m][["trial_id", "step", "pred_goal"]].merge(
             ref_pred, on=["trial_id", "step"], how="inner", validate="one_to_one")
         pr["agree"] = pr["pred_goal"].to_numpy() == pr["pred_ref"].to_numpy()
-        agree = pr.groupby("trial_id", sort=False)["agree"].agg(["mean", "size"])
-        for tid, s in per_step.groupby(level="trial_id", sort=False):
+        agree = pr.groupby("trial_id", sort=False)["agree"].mean()
+        by_trial = per_step.groupby(level="trial_id", sort=False).agg(["mean", "size"])
+        worst = b.groupby("trial_id", sort=False)["abs_diff"].max()
+        for tid, r in by_trial.iterrows():
             rows.append({
-                "trial_id": tid, "method": m, "against": against, "n_steps": int(s.size),
-                "mean_abs_diff": float(s.mean()),
-                "max_abs_diff": float(b.loc[b["trial_id"] == tid, "abs_diff"].max()),
-                "argmax_agreement": float(agree.loc[tid, "mean"]) if tid in agree.index else float("nan"),
+                "trial_id": tid, "method": m, "against": against, "n_steps": int(r["size"]),
+                "mean_abs_diff": float(r["mean"]), "max_abs_diff": float(worst[tid]),
+                "argmax_agreement": float(agree[tid]) if tid in agree.index else float("nan"),
             })
     per_trial = pd.DataFrame(rows).sort_values(["method", "trial_id"], kind="stable").reset_index(drop=True)
     summary = pd.DataFrame([
