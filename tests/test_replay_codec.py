@@ -136,7 +136,7 @@ def test_fixed_layout_paths_are_taken_for_constant_layouts() -> None:
         codec._encode_fixed(ops, vcols, len(varying), ros1=False)
 
 
-def test_varying_string_sequences_fall_back_to_rosbags() -> None:
+def test_varying_string_sequences_decode_as_runs_like_rosbags() -> None:
     store = typestore(2)
     T = store.types
     msgs = [
@@ -152,11 +152,12 @@ def test_varying_string_sequences_fall_back_to_rosbags() -> None:
     payloads = [bytes(store.serialize_cdr(m, "sensor_msgs/msg/JointState")) for m in msgs]
     lens = np.array([len(p) for p in payloads])
     ops = codec.compile_plan(store, "sensor_msgs/msg/JointState")
-    with pytest.raises(codec.Unsupported):
-        codec.decode_columns(ops, b"".join(payloads), np.cumsum(lens) - lens, lens)
-    cols = codec.decode_objects(store, "sensor_msgs/msg/JointState", ops, payloads, ros1=False)
-    assert [tuple(v) for v in cols["name"]] == [("a",), ("a", "a"), ("a", "a", "a")]
-    assert [v.tolist() for v in cols["position"]] == [[0.0], [0.0, 1.0], [0.0, 1.0, 2.0]]
+    for cols in (
+        codec.decode_columns(ops, b"".join(payloads), np.cumsum(lens) - lens, lens),
+        codec.decode_objects(store, "sensor_msgs/msg/JointState", ops, payloads, ros1=False),
+    ):
+        assert [tuple(v) for v in cols["name"]] == [("a",), ("a", "a"), ("a", "a", "a")]
+        assert [v.tolist() for v in cols["position"]] == [[0.0], [0.0, 1.0], [0.0, 1.0, 2.0]]
 
 
 def test_truncated_payload_is_rejected_not_misread() -> None:

@@ -14,6 +14,8 @@ columns, so callers never see the difference. Both paths are tested byte for byt
 
 from __future__ import annotations
 
+import itertools
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,7 +23,7 @@ import numpy as np
 
 _PRIMS: dict[str, str] = {
     "bool": "<u1",
-    "byte": "<u1",
+    "byte": "<i1",  # as rosbags (ROS1 byte is int8; rosbags reads ROS2 byte the same way)
     "char": "<u1",
     "int8": "<i1",
     "uint8": "<u1",
@@ -278,29 +280,18 @@ def decode_columns(
     buf = np.frombuffer(raw, np.uint8)
     if n == 0:
         return {}
-    hdr = 0
     if not ros1:
         if np.any(lengths < 4):
             raise Unsupported("payload shorter than the CDR header")
         head = _gather(buf, starts, 2)
         if np.any(head[:, 0] != 0) or np.any(head[:, 1] != 1):
             raise Unsupported("not little-endian CDR")
-        hdr = 4
-    if np.all(lengths == lengths[0]):
-        try:
-            return _decode_fixed(ops, buf, starts, int(lengths[0]), ros1)
-        except Unsupported:
-            pass
-    dec = _Decoder(buf, raw, starts + hdr, starts + lengths, ros1)
-    cols: dict[str, Any] = {}
+    if np.any(starts < 0) or np.any(starts + lengths > buf.shape[0]):
+        raise Unsupported("payload outside the buffer")
     try:
-        off = dec.run(ops, np.zeros(n, np.int64), cols)
+        return _decode_runs(ops, raw, buf, starts, lengths, ros1)
     except IndexError as exc:
         raise Unsupported(str(exc)) from None
-    slack = lengths - hdr - off
-    if np.any(slack < 0) or np.any(slack >= 8):
-        raise Unsupported("payload size does not match its type")
-    return cols
 
 
 # ------------------------------------------------------------------------------- fixed-layout fast path
@@ -421,6 +412,282 @@ def _decode_fixed(ops: tuple[Op, ...], buf: np.ndarray, starts: np.ndarray, leng
         arr.fill(value)
         cols[path] = arr
     return {p: cols[p] for p in leaf_paths(ops)}
+
+
+# ------------------------------------------------------------------------------- runs of one layout
+#
+# Messages of one type on one topic nearly always repeat one shape: the same frame names, joint names and
+# array lengths. The layout of a message (where every field sits) depends only on its length fields (string
+# lengths, sequence counts): if every length field of message j, read at the positions message i has them,
+# equals message i's, then every later field is at the same position too (by induction over the fields,
+# alignment included). So one Python walk of message i finds the layout, one vectorized compare of the
+# length fields (and the payload length) finds every message sharing it, and those messages are read as a
+# numpy structured view of their bytes (zero-copy when equally spaced, as runs of equal payloads are in a
+# topic's buffer). Only where the shape changes is another message walked.
+
+MAX_RUN_LAYOUTS = 16  # layouts tried before the per-message-offset decoder takes over the rest
+_GATHER_LIMIT = 1 << 23  # bytes gathered into one block at most (else per-field reads)
+_STRUCT_U32 = struct.Struct("<I")
+
+
+@dataclass
+class _RunLayout:
+    """Where every field of one message sits (offsets after the CDR header)."""
+
+    nums: list[tuple[int, np.dtype, int | None]]  # (offset, dtype, count or None for a scalar)
+    strs: list[tuple[int, int]]  # (offset of the characters, number of characters)
+    lens: list[int]  # offsets of the u32 length fields
+    tree: list[tuple[Any, ...]]  # ("num", path, k, is_bool) | ("str", path, j) | ("strs", path, [j]) | ("msg", ...)
+    size: int
+
+
+def _walk_layout(ops: tuple[Op, ...], data: memoryview, ros1: bool) -> _RunLayout:
+    """Walk one payload (after the CDR header) and record its layout.
+
+    Raises:
+        Unsupported: the payload is shorter than its type says.
+    """
+    lay = _RunLayout([], [], [], [], 0)
+    n = len(data)
+    pos = 0
+
+    def align(a: int) -> None:
+        nonlocal pos
+        if not ros1 and a > 1:
+            pos = (pos + a - 1) & ~(a - 1)
+
+    def length() -> int:
+        nonlocal pos
+        align(4)
+        if pos + 4 > n:
+            raise Unsupported("short message")
+        value = _STRUCT_U32.unpack_from(data, pos)[0]
+        lay.lens.append(pos)
+        pos += 4
+        return int(value)
+
+    def string() -> int:
+        nonlocal pos
+        size = length()
+        nchar = size if ros1 else size - 1
+        if nchar < 0 or pos + size > n:
+            raise Unsupported("bad string")
+        lay.strs.append((pos, nchar))
+        pos += size
+        return len(lay.strs) - 1
+
+    def walk(ops: tuple[Op, ...]) -> list[tuple[Any, ...]]:
+        nonlocal pos
+        nodes: list[tuple[Any, ...]] = []
+        for op in ops:
+            kind = op.kind
+            if kind in ("prim", "array", "seq"):
+                dt = np.dtype(op.dtype)
+                if kind == "seq":
+                    count: int | None = length()
+                    if count * dt.itemsize > n - pos:
+                        raise Unsupported("short message")
+                else:
+                    count = None if kind == "prim" else op.length
+                if count != 0:
+                    align(min(dt.itemsize, 8))
+                nodes.append(("num", op.path, len(lay.nums), op.is_bool))
+                lay.nums.append((pos, dt, count))
+                pos += dt.itemsize * (1 if count is None else count)
+            elif kind == "string":
+                nodes.append(("str", op.path, string()))
+            elif kind in ("sseq", "sarray"):
+                count = length() if kind == "sseq" else op.length
+                if count * 4 > n - pos:
+                    raise Unsupported("short message")
+                nodes.append(("strs", op.path, [string() for _ in range(count)]))
+            else:  # mseq / marray
+                count = length() if kind == "mseq" else op.length
+                if count > n - pos + 1:
+                    raise Unsupported("short message")
+                nodes.append(("msg", op.path, [walk(op.sub) for _ in range(count)], op.sub))
+            if pos > n:
+                raise Unsupported("short message")
+        return nodes
+
+    lay.tree = walk(ops)
+    lay.size = pos
+    return lay
+
+
+class _Run:
+    """Read access to the payloads of messages that share one layout."""
+
+    def __init__(self, buf: np.ndarray, pos: np.ndarray, size: int) -> None:
+        self.buf, self.pos, self.size = buf, pos, size
+        self.m = int(pos.shape[0])
+        stride = int(pos[1] - pos[0]) if self.m > 1 else size
+        self.stride = stride if stride >= size and (self.m < 3 or np.all(np.diff(pos) == stride)) else 0
+        self.block: np.ndarray | None = None
+        if size == 0:
+            self.stride, self.block = 0, np.zeros((self.m, 0), np.uint8)
+        elif not self.stride and self.m * size <= _GATHER_LIMIT:
+            # rows of `size` bytes starting at every byte of the buffer (a view), picked by fancy index: one copy
+            rows = np.ndarray((buf.shape[0] - size + 1,), np.dtype((np.void, size)), buf, 0, (1,))
+            self.block = rows[pos].view(np.uint8).reshape(self.m, size)
+
+    def record(self, fields: list[tuple[int, np.dtype, int | None]]) -> np.ndarray | None:
+        """All numeric fields as one structured array of the run (a view of the topic's bytes when spaced evenly)."""
+        if not fields:
+            return None
+        dtype = np.dtype(
+            {
+                "names": [f"f{k}" for k in range(len(fields))],
+                "formats": [dt if c is None else np.dtype((dt, (c,))) for _, dt, c in fields],
+                "offsets": [o for o, _, _ in fields],
+                "itemsize": self.size,
+            }
+        )
+        if self.stride:
+            return np.ndarray((self.m,), dtype, self.buf, int(self.pos[0]), (self.stride,))
+        if self.block is not None:
+            return self.block.view(dtype).reshape(self.m)
+        return None
+
+    def field(self, off: int, dt: np.dtype, count: int | None) -> Any:
+        """One numeric field read message by message (runs too large to gather into one block)."""
+        k = 1 if count is None else count
+        vals = [np.frombuffer(self.buf, dt, k, int(p) + off) for p in self.pos.tolist()]
+        if count is None:
+            return np.concatenate(vals)
+        return vals if k * dt.itemsize > 4096 else np.stack(vals)
+
+    def chars(self, off: int, nchar: int) -> np.ndarray:
+        """Decoded strings (object array) at one position of every message."""
+        if nchar == 0:
+            return np.full(self.m, "", dtype=object)
+        if self.stride:
+            block = np.ndarray((self.m, nchar), np.uint8, self.buf, int(self.pos[0]) + off, (self.stride, 1))
+        elif self.block is not None:
+            block = self.block[:, off : off + nchar]
+        else:
+            block = self.buf[(self.pos + off)[:, None] + np.arange(nchar)]
+        if self.m == 1 or (block == block[0]).all():
+            return np.full(self.m, bytes(block[0]).decode(errors="replace"), dtype=object)
+        uniq, inv = np.unique(block, axis=0, return_inverse=True)
+        names = np.array([bytes(u).decode(errors="replace") for u in uniq], dtype=object)
+        return names[inv.reshape(-1)]
+
+
+def _tuples(cols: list[np.ndarray], m: int) -> np.ndarray:
+    """Object array of m tuples, the i-th holding element i of each column."""
+    if not cols or all(c[0] is c[-1] and (c == c[0]).all() for c in cols):
+        return np.fromiter(itertools.repeat(tuple(c[0] for c in cols), m), dtype=object, count=m)
+    return np.fromiter(zip(*cols, strict=True), dtype=object, count=m)
+
+
+def _run_columns(lay: _RunLayout, run: _Run) -> dict[str, Any]:
+    """Column table of one run (the conventions of `flatten_objects`)."""
+    rec = run.record(lay.nums)
+    nums: list[Any] = []
+    for k, (off, dt, count) in enumerate(lay.nums):
+        if count == 0:
+            nums.append(np.zeros((run.m, 0), dt))
+        elif rec is not None:
+            v = rec[f"f{k}"]
+            nums.append(v if count is not None and count * dt.itemsize > 4096 else np.array(v))
+        else:
+            nums.append(run.field(off, dt, count))
+    strs = [run.chars(off, nchar) for off, nchar in lay.strs]
+    return _tree_columns(lay.tree, nums, strs, run.m)
+
+
+def _tree_columns(tree: list[tuple[Any, ...]], nums: list[Any], strs: list[np.ndarray], m: int) -> dict[str, Any]:
+    cols: dict[str, Any] = {}
+    for node in tree:
+        kind, path = node[0], node[1]
+        if kind == "num":
+            v = nums[node[2]]
+            cols[path] = v.astype(bool) if node[3] and isinstance(v, np.ndarray) else v
+        elif kind == "str":
+            cols[path] = strs[node[2]]
+        elif kind == "strs":
+            cols[path] = _tuples([strs[j] for j in node[2]], m)
+        else:
+            elems, sub = node[2], node[3]
+            per = [_tree_columns(e, nums, strs, m) for e in elems]
+            for name in leaf_paths(sub):
+                key = f"{path}.{name}"
+                if not per:
+                    cols[key] = np.zeros((m, 0))
+                    continue
+                vals = [p[name] for p in per]
+                if all(isinstance(v, np.ndarray) and v.ndim == 1 and v.dtype != object for v in vals):
+                    cols[key] = np.stack(vals, axis=1)
+                else:
+                    cols[key] = list(zip(*vals, strict=True))
+    return cols
+
+
+def _merge_runs(parts: list[tuple[np.ndarray, dict[str, Any]]], n: int, paths: list[str]) -> dict[str, Any]:
+    """One column table from the tables of runs (each with the message indices it holds)."""
+    if len(parts) == 1:
+        return {p: parts[0][1][p] for p in paths}
+    out: dict[str, Any] = {}
+    for p in paths:
+        vals = [c[p] for _, c in parts]
+        if all(isinstance(v, np.ndarray) for v in vals) and len({(v.dtype, v.shape[1:]) for v in vals}) == 1:
+            arr = np.empty((n, *vals[0].shape[1:]), vals[0].dtype)
+            for (idx, _), v in zip(parts, vals, strict=True):
+                arr[idx] = v
+            out[p] = arr
+        else:
+            rows: list[Any] = [None] * n
+            for (idx, _), v in zip(parts, vals, strict=True):
+                for i, x in zip(idx.tolist(), v, strict=True):
+                    rows[i] = x
+            out[p] = rows
+    return out
+
+
+def _decode_runs(
+    ops: tuple[Op, ...], raw: bytes, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, ros1: bool
+) -> dict[str, Any]:
+    """Decode a topic as runs of messages sharing a layout (see above).
+
+    Raises:
+        Unsupported: a payload does not fit its type.
+    """
+    hdr = 0 if ros1 else 4
+    n = starts.shape[0]
+    pos, size = starts + hdr, lengths - hdr
+    left = np.ones(n, bool)
+    parts: list[tuple[np.ndarray, dict[str, Any]]] = []
+    mv = memoryview(raw)
+    while True:
+        rest = np.flatnonzero(left)
+        if rest.size == 0:
+            break
+        if len(parts) >= MAX_RUN_LAYOUTS and rest.size > 1:
+            try:
+                dec = _Decoder(buf, raw, pos[rest], starts[rest] + lengths[rest], ros1)
+                cols: dict[str, Any] = {}
+                off = dec.run(ops, np.zeros(rest.size, np.int64), cols)
+                slack = size[rest] - off
+                if np.any(slack < 0) or np.any(slack >= 8):
+                    raise Unsupported("payload size does not match its type")
+                parts.append((rest, cols))
+                break
+            except (Unsupported, IndexError):
+                pass
+        i = int(rest[0])
+        p0, s0 = int(pos[i]), int(size[i])
+        lay = _walk_layout(ops, mv[p0 : p0 + s0], ros1)
+        if s0 - lay.size < 0 or s0 - lay.size >= 8:
+            raise Unsupported("payload size does not match its type")
+        cand = rest[size[rest] == s0]
+        if lay.lens and cand.size > 1:
+            idx = (np.asarray(lay.lens, np.int64)[:, None] + np.arange(4)).reshape(-1)
+            ref = buf[p0 + idx]
+            cand = cand[(buf[pos[cand][:, None] + idx] == ref).all(axis=1)]
+        left[cand] = False
+        parts.append((cand, _run_columns(lay, _Run(buf, pos[cand], s0))))
+    return _merge_runs(parts, n, leaf_paths(ops))
 
 
 def decode_objects(store: Any, msgtype: str, ops: tuple[Op, ...], payloads: list[bytes], ros1: bool) -> dict[str, Any]:

@@ -69,11 +69,26 @@ def typestore(ros_version: int = 2) -> Any:
 def fresh_typestore(ros_version: int = 2) -> Any:
     """A new typestore with `sa_msgs` registered (for registering types embedded in one file)."""
     store = get_typestore(Stores.ROS1_NOETIC if ros_version == 1 else Stores.ROS2_HUMBLE)
+    store.register(dict(_sa_types()))
+    return store
+
+
+@functools.cache
+def _sa_types() -> tuple[tuple[str, Any], ...]:
+    """The parsed `sa_msgs` definitions (parsed once per process; a fresh store registers them in ~1 ms)."""
     types: dict[str, Any] = {}
     for name, text in sa_msg_texts().items():
         types.update(get_types_from_msg(text, name))
-    store.register(types)
-    return store
+    return tuple(types.items())
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_definition(name: str, text: str, fmt: str) -> tuple[tuple[str, Any], ...]:
+    """The types a definition text declares (cached: recordings of a study embed the same texts)."""
+    from rosbags.typesys import get_types_from_idl
+
+    types = get_types_from_idl(text) if fmt == "idl" else get_types_from_msg(text, name)
+    return tuple(types.items())
 
 
 @functools.cache
@@ -104,16 +119,11 @@ def register_embedded(store: Any, name: str, text: str, fmt: str = "msg") -> Non
         text: the definition text.
         fmt: ``msg`` (ROS .msg format, ROS1 or ros2msg) or ``idl`` (ros2idl).
     """
-    from rosbags.typesys import get_types_from_idl
-
     name = normalize_type(name)
     if name in store.fielddefs:
         return
-    if fmt == "idl":
-        types = get_types_from_idl(text)
-    else:
-        types = get_types_from_msg(text, name)
-    store.register({k: v for k, v in types.items() if k not in store.fielddefs})
+    types = _parse_definition(name, text, fmt)
+    store.register({k: v for k, v in types if k not in store.fielddefs})
 
 
 def convert_obj(obj: Any, store: Any, mt: str) -> Any:

@@ -7,6 +7,7 @@ the file) into `DecodedTopic` column tables; `read_messages` is the low-level me
 
 from __future__ import annotations
 
+import struct
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -151,9 +152,7 @@ def open_recording(path: str | Path, topics: set[str] | None = None) -> tuple[st
     elif fmt == "mcap":
         raws, problems = read_mcap(path, topics)
     elif fmt == "rosbag1":
-        from sa_cli.replay.rosbag_io import read_rosbag1
-
-        raws, problems = read_rosbag1(path, topics)
+        raws, problems = _read_rosbag1(path, topics)
     else:
         from sa_cli.replay.rosbag_io import read_rosbag2
 
@@ -165,24 +164,61 @@ def open_recording(path: str | Path, topics: set[str] | None = None) -> tuple[st
     return fmt, raws, problems
 
 
+def _read_rosbag1(path: Path, topics: set[str] | None) -> tuple[list[RawTopic], list[str]]:
+    """A ROS1 bag through its index (`bag1_index`), or through rosbags' reader when that cannot."""
+    from sa_cli.replay.bag1_index import NotIndexed, read_rosbag1_indexed
+
+    try:
+        return read_rosbag1_indexed(path, topics), []
+    except (NotIndexed, OSError, ValueError, IndexError, KeyError, RuntimeError, EOFError, struct.error):
+        from sa_cli.replay.rosbag_io import read_rosbag1
+
+        return read_rosbag1(path, topics)
+
+
 _SHARED_PLANS: dict[tuple[int, str], tuple[codec.Op, ...]] = {}
+#: Plans of embedded definitions, by (ROS version, type, definition format, text): the recordings of a study
+#: embed the same texts, so each is parsed once per process.
+_EMBEDDED_PLANS: dict[tuple[int, str, str, str], tuple[codec.Op, ...]] = {}
 
 
 class TypeResolver:
-    """Per-recording typestores with the types embedded in the file registered (ROS1 and ROS2)."""
+    """Per-recording typestores with the types embedded in the file registered (ROS1 and ROS2).
+
+    The plan of an embedded type comes from a process-wide cache; the recording's own typestore (needed only
+    to deserialize with rosbags) is built and given its embedded types when first asked for.
+    """
 
     def __init__(self) -> None:
         self.stores: dict[int, Any] = {}
         self.plans: dict[tuple[int, str], tuple[codec.Op, ...]] = {}
+        self.pending: dict[int, list[tuple[str, str, str]]] = {}
 
     def store(self, ros_version: int) -> Any:
         """The store for a ROS version: the shared one until a file's own type must be registered."""
+        if self.pending.get(ros_version):
+            return self._own_store(ros_version)
         return self.stores.get(ros_version) or typestore(ros_version)
 
     def _own_store(self, ros_version: int) -> Any:
         if ros_version not in self.stores:
             self.stores[ros_version] = fresh_typestore(ros_version)
+        for mt, text, fmt in self.pending.pop(ros_version, []):
+            register_embedded(self.stores[ros_version], mt, text, fmt)
         return self.stores[ros_version]
+
+    def _embedded_plan(self, rv: int, mt: str, text: str, fmt: str) -> tuple[codec.Op, ...] | None:
+        """The plan of a type from its embedded definition alone (None: it needs the file's other definitions)."""
+        ekey = (rv, mt, fmt, text)
+        if ekey not in _EMBEDDED_PLANS:
+            scratch = fresh_typestore(rv)
+            try:
+                register_embedded(scratch, mt, text, fmt)
+                _EMBEDDED_PLANS[ekey] = codec.compile_plan(scratch, mt)
+            except Exception:
+                return None
+        self.pending.setdefault(rv, []).append((mt, text, fmt))
+        return _EMBEDDED_PLANS[ekey]
 
     def resolve(self, rt: RawTopic) -> tuple[int, str, tuple[codec.Op, ...]]:
         """(ros_version, normalized type, plan) for a raw topic.
@@ -195,8 +231,13 @@ class TypeResolver:
         key = (rv, mt)
         if key in self.plans:
             return rv, mt, self.plans[key]
-        store = self.store(rv)
+        store = self.stores.get(rv) or typestore(rv)
         if mt not in store.fielddefs and rt.schema:
+            fmt = "idl" if rt.schema_encoding == "ros2idl" else "msg"
+            plan = self._embedded_plan(rv, mt, rt.schema, fmt)
+            if plan is not None:
+                self.plans[key] = plan
+                return rv, mt, plan
             store = self._own_store(rv)
             try:
                 register_embedded(store, mt, rt.schema, "idl" if rt.schema_encoding == "ros2idl" else "msg")
