@@ -81,7 +81,7 @@ def step_table(beliefs: pd.DataFrame, predictions: pd.DataFrame) -> pd.DataFrame
         if cols - set(df.columns):
             raise StatsError(f"{name} table lacks column(s) {', '.join(sorted(cols - set(df.columns)))}")
     key = ["trial_id", "method", "step"]
-    wide = beliefs.pivot_table(index=key, columns="goal", values="p", aggfunc="first")
+    wide = beliefs.set_index([*key, "goal"])["p"].unstack("goal").sort_index()
     steps = predictions[key + ["true_goal"]].set_index(key).reindex(wide.index)
     p = wide.to_numpy(float)
     mask = ~np.isnan(p)
