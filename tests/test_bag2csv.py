@@ -321,6 +321,31 @@ def test_ciaa_all_36_sessions(external: Path) -> None:
 
 
 @pytest.mark.external
+def test_ciaa_session_values_equal_an_independent_parse(external: Path) -> None:
+    """Every cell of one session against Python's csv module + ast.literal_eval (the list text) + float()."""
+    import ast
+
+    s = external / "argallab" / "ciaa" / "sessions" / "003_corrective_assistance_1"
+    rec = decode_recording(s)
+    rows = _csv_rows(s / "_robot_state.csv")
+    st = rec.topics["/robot_state"]
+    np.testing.assert_array_equal(
+        st.cols["robot_continuous_position"], np.array([ast.literal_eval(r[7]) for r in rows], float)
+    )
+    np.testing.assert_array_equal(st.cols["robot_linear_velocity"], [ast.literal_eval(r[9]) for r in rows])
+    np.testing.assert_array_equal(st.cols["robot_continuous_orientation"], [float(r[8]) for r in rows])
+    assert st.cols["discrete_location"].tolist() == [_unq(r[12]) for r in rows]
+    assert st.cols["mode"].tolist() == [_unq(r[14]) for r in rows]
+    assert st.cols["nsecs"].tolist() == [int(r[5]) for r in rows]
+    ic_rows = _csv_rows(s / "_infer_correct_info.csv")
+    ic = rec.topics["/infer_correct_info"]
+    assert ic.cols["is_corrected_or_filtered"].tolist() == [r[5] == "True" for r in ic_rows]
+    assert ic.cols["u_intended"].tolist() == [_unq(r[2]) for r in ic_rows]
+    assert ic.cols["normalized_h"].tolist() == [float(r[3]) for r in ic_rows]
+    assert ic.log_ns.tolist() == [round(float(r[0]) * 1e9) for r in ic_rows]
+
+
+@pytest.mark.external
 def test_ciaa_cli_info_reports_column_types(external: Path, capsys: pytest.CaptureFixture[str]) -> None:
     s = external / "argallab" / "ciaa" / "sessions" / "001_filter_assistance_0"
     with pytest.raises(SystemExit) as done:

@@ -150,7 +150,7 @@ def _unique_names(names: list[str], placeholder: list[bool]) -> list[str]:
     repeated = {n for n in leaves if leaves.count(n) > 1}
     out = list(names)
     current: str | None = None
-    run = False
+    run, xyz = False, []
     for i, (name, ph) in enumerate(zip(names, placeholder, strict=True)):
         if ph:
             current, run, xyz = name, True, []
