@@ -400,3 +400,17 @@ def test_original_script_writes_absolute_ns_and_is_kept_exactly(tmp_path: Path) 
     assert bag2csv.log_clock(rec) == "absolute" and bag2csv.bag_start_ns(rec) == 1637362561663071037
     write_topic(d, "_rel.csv", ["data"], [["8.5", "1"]])
     assert any("cannot be compared" in p for p in decode_recording(d).problems)
+
+
+def test_decode_cache_round_trips_every_column_kind(session: Path, tmp_path: Path) -> None:
+    from sa_cli.replay.cache import cached_decode
+
+    fresh = cached_decode(session, None, "test", tmp_path / "cache")
+    again = cached_decode(session, None, "test", tmp_path / "cache")  # read from the Parquet entry
+    assert sorted(again.topics) == sorted(fresh.topics) and again.fmt == "bag2csv"
+    for name, dt in fresh.topics.items():
+        got = again.topics[name]
+        assert got.log_ns.tolist() == dt.log_ns.tolist() and list(got.cols) == list(dt.cols)
+        for col, value in dt.cols.items():  # assert_equal: NaN equals NaN, tuples compared item by item
+            np.testing.assert_equal(np.asarray(got.cols[col]).tolist(), np.asarray(value).tolist(), err_msg=col)
+            assert np.asarray(got.cols[col]).dtype == np.asarray(value).dtype, (name, col)
