@@ -422,6 +422,7 @@ def test_real_copy(tmp_path: Path) -> None:
     assert participants, f"no pNNN folders in {root}"
     runs, _ = find_runs(participants[0])
     assert runs, f"no valid run under {participants[0]}"
+    logged = []
     for run in runs[:3]:
         (tr,) = load_trials(run, topic_map="harmonic", cache_dir=tmp_path)
         assert 1 <= tr.n_goals <= 3 and tr.n_steps > 1
@@ -429,4 +430,13 @@ def test_real_copy(tmp_path: Path) -> None:
         if tr.belief is not None:
             rows = tr.belief[~np.isnan(tr.belief).any(axis=1)]
             np.testing.assert_allclose(rows.sum(axis=1), 1.0, atol=1e-3)
+            logged.append(run)
         assert tr.extra["fk_position_error_m"] < 0.02, "FK of the recorded joints is not at mico_end_effector"
+    if logged:  # the javdani preset against what the robot computed online: defined, in range
+        from sa_cli.pipelines.compare import compare_run
+        from sa_cli.pipelines.replay import replay
+
+        replay(logged, tmp_path / "run", methods=["javdani", "logged"], cache_dir=tmp_path)
+        summary = compare_run(tmp_path / "run").summary.set_index("method")
+        assert 0.0 <= summary.loc["javdani", "mean_abs_diff"] <= 1.0
+        assert 0.0 <= summary.loc["javdani", "argmax_agreement"] <= 1.0

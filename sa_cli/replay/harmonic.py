@@ -27,11 +27,20 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sa_cli.errors import LogFormatError, SchemaError
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from sa_cli.replay.mcap_io import RawTopic
+    from sa_cli.replay.reader import DecodedTopic, Recording
+    from sa_cli.replay.resample import ReplayConfig
+    from sa_cli.replay.topics import TopicMap
+    from sa_cli.replay.trial import Trial
 
 FORMAT = "harmonic"
 TEXT_DIR = "text_data"
@@ -310,8 +319,8 @@ def decode_run(
     path: str | Path,
     topics: set[str] | None = None,
     skip: set[str] | None = None,
-    select: Any = None,
-) -> Any:
+    select: Callable[[list[str]], set[str]] | None = None,
+) -> Recording:
     """A HARMONIC run folder as a `Recording` (format ``harmonic``): one topic per stream CSV and per
     metadata file. Missing documented streams and unreadable files are listed in ``problems``.
 
@@ -370,7 +379,7 @@ def decode_run(
     return Recording(run, FORMAT, decoded, infos, problems)
 
 
-def open_run(path: str | Path, topics: set[str] | None = None) -> tuple[list[Any], list[str]]:
+def open_run(path: str | Path, topics: set[str] | None = None) -> tuple[list[RawTopic], list[str]]:
     """Raw topics of a run for `reader.open_recording` (times and counts; payloads are not kept)."""
     from sa_cli.replay.mcap_io import RawTopic
 
@@ -399,7 +408,7 @@ def _file_of(topic: str) -> str:
     return f"{TEXT_DIR}/{topic.lstrip('/')}.csv"
 
 
-def _columns(dt: Any, names: list[str], run: Path) -> np.ndarray:
+def _columns(dt: DecodedTopic, names: list[str], run: Path) -> np.ndarray:
     missing = [c for c in names if c not in dt.cols]
     if missing:
         raise SchemaError(
@@ -424,7 +433,7 @@ def fk_orientation(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)  # PyBullet's are unit to ~1e-7 only
 
 
-def build_trials(rec: Any, topic_map: Any, cfg: Any) -> list[Any]:
+def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list[Trial]:
     """The `Trial` of a decoded HARMONIC run, through the ``harmonic`` topic map (docs/harmonic.md).
 
     Raises:
