@@ -43,6 +43,7 @@ _REGISTRY: list[tuple[str, str, str, str]] = [
     ("robot", "app", "robot", "group"),
     ("bmi", "app", "bmi", "group"),
     ("demo", "demo", "demo", "command"),
+    ("study", "app", "study", "group"),
 ]
 
 

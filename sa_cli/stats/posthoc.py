@@ -166,11 +166,41 @@ def pairwise_ttests(
     levels = _levels(data[within])
     wide = data.pivot_table(index=subject, columns=within, values=dv, aggfunc="mean", observed=True)
     wide = wide.reindex(columns=levels)
+    removed = [s for s in pd.unique(data[subject]) if s not in set(wide.dropna().index)]
+    note = f"; level(s) without any {dv} left out: {', '.join(map(str, empty))}" if empty else ""
+    return pairwise_ttests_wide(wide, within, padjust, pairs, removed, note)
+
+
+def pairwise_ttests_wide(
+    wide: pd.DataFrame,
+    within: str,
+    padjust: Literal["bonferroni", "holm", "none"] = "bonferroni",
+    pairs: Sequence[tuple] | None = None,
+    removed: Sequence | None = None,
+    note: str = "",
+) -> pd.DataFrame:
+    """:func:`pairwise_ttests` on a subject × level table (one value per cell; rows with NaN are removed).
+
+    Args:
+        wide: subjects as rows, the levels of ``within`` as columns (in test order).
+        within: the factor's name (the ``contrast`` column).
+        padjust: correction over the family of pairs.
+        pairs: optional subset of (a, b) pairs.
+        removed: subjects already removed before (named with those removed here).
+        note: appended to ``test``.
+
+    Returns:
+        One row per pair, :data:`PAIRWISE_COLUMNS`.
+
+    Raises:
+        StatsError: fewer than two complete subjects.
+    """
     complete = wide.dropna()
-    removed = [s for s in pd.unique(data[subject]) if s not in set(complete.index)]
+    removed = list(removed or []) + [s for s in wide.index if s not in set(complete.index)]
+    removed = list(dict.fromkeys(removed))
     if complete.shape[0] < 2:
         raise StatsError(f"fewer than two subjects with every level of {within!r}")
-    todo = list(pairs) if pairs is not None else list(combinations(levels, 2))
+    todo = list(pairs) if pairs is not None else list(combinations(list(wide.columns), 2))
     rows = [paired_contrast(complete[a].to_numpy(float), complete[b].to_numpy(float), within, a, b) for a, b in todo]
     out = pd.DataFrame(rows)
     out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)
@@ -178,8 +208,7 @@ def pairwise_ttests(
     out["stars"] = [stars(p) for p in out["p_corr"]]
     out["n_removed"] = len(removed)
     out["removed_subjects"] = ",".join(map(str, removed))
-    out["test"] = f"paired t-test, {padjust} correction" + (
-        f"; level(s) without any {dv} left out: {', '.join(map(str, empty))}" if empty else "")
+    out["test"] = f"paired t-test, {padjust} correction" + note
     return out[PAIRWISE_COLUMNS]
 
 

@@ -191,6 +191,15 @@ def pairwise_wilcoxon(
         StatsError: missing columns.
     """
     complete, removed = _wide_complete(data, dv, within, subject)
+    return pairwise_wilcoxon_wide(complete, within, padjust, removed)
+
+
+def pairwise_wilcoxon_wide(wide: pd.DataFrame, within: str,
+                           padjust: Literal["bonferroni", "holm", "none"] = "bonferroni",
+                           removed: Sequence | None = None) -> pd.DataFrame:
+    """:func:`pairwise_wilcoxon` on a subject × level table (rows with NaN are removed and named)."""
+    complete = wide.dropna()
+    removed = list(dict.fromkeys([*(removed or []), *(s for s in wide.index if s not in set(complete.index))]))
     rows = []
     for a, b in combinations(list(complete.columns), 2):
         x, y = complete[a].to_numpy(float), complete[b].to_numpy(float)
@@ -230,6 +239,13 @@ def friedman(data: pd.DataFrame, dv: str, within: str, subject: str) -> dict:
         StatsError: missing columns, fewer than two levels or two complete subjects.
     """
     complete, removed = _wide_complete(data, dv, within, subject)
+    return friedman_wide(complete, within, removed)
+
+
+def friedman_wide(wide: pd.DataFrame, within: str = "", removed: Sequence | None = None) -> dict:
+    """:func:`friedman` on a subject × level table (rows with NaN are removed and named)."""
+    complete = wide.dropna()
+    removed = list(dict.fromkeys([*(removed or []), *(s for s in wide.index if s not in set(complete.index))]))
     n, k = complete.shape
     if k < 2:
         raise StatsError(f"Friedman's test needs at least two levels of {within!r}")
