@@ -358,6 +358,19 @@ def test_p_goal_count_differs(tree: tuple[Path, list[RunSpec]], tmp_path: Path) 
         load_trials(run, topic_map="harmonic", use_cache=False)
 
 
+def test_hostile_yaml_and_csv(tree: tuple[Path, list[RunSpec]], tmp_path: Path) -> None:
+    top, _ = tree
+    run = _copy_run(top, "p102/run/001", tmp_path)
+    morsel = run / "text_data" / "morsel.yaml"
+    morsel.write_text("a: &x [1, 2]\nmorsel0: *x\nstated_goal: 0\n")
+    with pytest.raises(SchemaError, match=r"text_data/morsel.yaml: YAML aliases"):
+        load_trials(run, topic_map="harmonic", use_cache=False)
+    shutil.copy(top / "p102/run/001/text_data/morsel.yaml", morsel)
+    (run / "text_data" / "input_info.csv").write_bytes(b"timestamp,twist_x\n\xff\xfe\x00,1\n")
+    with pytest.raises(SchemaError, match=r"input_info.csv"):
+        load_trials(run, topic_map="harmonic", use_cache=False)
+
+
 def test_no_p_goal_columns_and_null_stated_goal(tree: tuple[Path, list[RunSpec]], tmp_path: Path) -> None:
     top, _ = tree
     run = _copy_run(top, "p102/calib/001", tmp_path)

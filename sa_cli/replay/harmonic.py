@@ -114,15 +114,14 @@ def run_labels(run: Path) -> tuple[str, str, int]:
 
 
 def _load_yaml(path: Path) -> Any:
-    from ruamel.yaml import YAML
-    from ruamel.yaml.error import YAMLError
+    from sa_cli.replay.rosbag_io import load_yaml_plain  # safe, no aliases, size-capped
 
     try:
-        return YAML(typ="safe", pure=True).load(path.read_text())
+        return load_yaml_plain(path.read_bytes(), path)
     except FileNotFoundError:
         raise SchemaError("file is missing", path) from None
-    except (YAMLError, UnicodeDecodeError) as exc:
-        raise SchemaError(f"not valid YAML: {str(exc).splitlines()[0]}", path) from None
+    except LogFormatError as exc:
+        raise SchemaError(exc.message, path) from None
 
 
 def read_run_info(run: Path) -> dict[str, Any]:
@@ -268,8 +267,9 @@ def read_stream(
                          usecols=(lambda c: str(c).strip() == "timestamp") if times_only else None)
     except pd.errors.EmptyDataError:
         raise SchemaError("empty file (no header row)", path) from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise SchemaError(f"not a readable CSV: {str(exc).splitlines()[0]}", path) from None
+    except Exception as exc:  # whatever a damaged file raises is that file's error
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise SchemaError(f"not a readable CSV: {first}", path) from None
     header = [str(c).strip() for c in df.columns]
     if "timestamp" not in header:
         raise SchemaError(f"no column 'timestamp' (columns: {', '.join(header[:12])})", path)
