@@ -414,3 +414,11 @@ def test_decode_cache_round_trips_every_column_kind(session: Path, tmp_path: Pat
         for col, value in dt.cols.items():  # assert_equal: NaN equals NaN, tuples compared item by item
             np.testing.assert_equal(np.asarray(got.cols[col]).tolist(), np.asarray(value).tolist(), err_msg=col)
             assert np.asarray(got.cols[col]).dtype == np.asarray(value).dtype, (name, col)
+
+
+def test_many_distinct_texts_take_the_kernel_path(tmp_path: Path) -> None:
+    n = bag2csv.SMALL * 3
+    rows = [[f"{i}.0", f'"w{i}"' if i % 3 else ("''" if i % 2 else f"'q{i}'")] for i in range(n)]
+    write_topic(tmp_path / "s", "_words.csv", ["data"], rows)
+    got = decode_recording(tmp_path / "s").topics["/words"].cols["data"].tolist()
+    assert got == [f"w{i}" if i % 3 else ("" if i % 2 else f"q{i}") for i in range(n)]

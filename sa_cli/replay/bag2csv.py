@@ -260,12 +260,18 @@ def _convert(path: Path, name: str, col: pa.ChunkedArray) -> tuple[Any, str]:
     # Text cells repeat (labels, frame ids, a robot at rest): unquote / parse each distinct text once.
     d = pc.dictionary_encode(arr)
     u, idx = d.dictionary, d.indices.to_numpy(zero_copy_only=False).astype(np.intp)
-    if len(u) and pc.all(pc.and_(pc.starts_with(u, "["), pc.ends_with(u, "]"))).as_py():
-        return _list_column(path, name, u, idx)
-    values = np.asarray(_unquote(u).to_numpy(zero_copy_only=False), dtype=object)
-    return values[idx], "str"
+    if len(u) <= SMALL:  # a few distinct texts (labels, frame ids): cheaper in Python than ~10 kernel calls
+        texts = u.to_pylist()
+        if not all(t[:1] == "[" and t[-1:] == "]" for t in texts):
+            values = np.empty(len(texts), dtype=object)
+            values[:] = [t[1:-1] if len(t) >= 2 and t[0] == t[-1] and t[0] in "\"'" else t for t in texts]
+            return values[idx], "str"
+    elif not pc.all(pc.and_(pc.starts_with(u, "["), pc.ends_with(u, "]"))).as_py():
+        return np.asarray(_unquote(u).to_numpy(zero_copy_only=False), dtype=object)[idx], "str"
+    return _list_column(path, name, u, idx)
 
 
+SMALL = 64  # a text column with at most this many distinct values is unquoted in Python, value by value
 ABSOLUTE_NS = 10**17  # log times at or above this (1973 in ns since 1970) are absolute, not since the bag's start
 
 
