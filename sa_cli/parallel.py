@@ -138,8 +138,9 @@ def _ignore_sigint() -> None:
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Cancel the queued items and terminate the running workers of `pool`."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown forgets them
     pool.shutdown(wait=False, cancel_futures=True)
-    for proc in list(getattr(pool, "_processes", {}).values()):
+    for proc in procs:
         if proc.is_alive():
             proc.terminate()
 

@@ -254,6 +254,10 @@ def analyze_bmi(
         except SchemaError as exc:
             failures.append((trial.source, exc.message))
     if not rows:
+        if failures and not trials:  # nothing could be read: say why (e.g. "no such file or directory")
+            path, message = failures[0]
+            more = f" (and {len(failures) - 1} more failure(s))" if len(failures) > 1 else ""
+            raise SchemaError(f"{message}{more}", path)
         raise SchemaError("no BMI task trials (interface 'bmi') among the inputs", str(paths[0]) if paths else None)
     table = pd.DataFrame(rows).sort_values(["subject", "trial"]).reset_index(drop=True)
     people = participant_table(table)

@@ -173,6 +173,10 @@ def load_many(
     Returns:
         (trials, failures): failures are (path, one-line message) for recordings that could not be read.
     """
+    if kwargs.get("goals") is not None:
+        from sa_cli.replay.topics import load_goals_file
+
+        load_goals_file(kwargs["goals"])  # a bad goals file is its own error, not every recording's
     files = expand_paths(paths)  # type: ignore[arg-type]
     jobs = [(p, dict(kwargs)) for p in files]
     trials: list[Trial] = []
