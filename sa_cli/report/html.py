@@ -20,13 +20,16 @@ import pandas as pd
 from sa_cli.errors import SaError
 from sa_cli.outputs import check_writable, require_complete, write_text
 from sa_cli.report import figures as F
+from sa_cli.stats.metrics import CONFIDENCE_THRESHOLD
 
 #: Figure stem → caption.
 CAPTIONS = {
     "fig6_5_human_vs_autonomy": "Fig 6.5 — human observers vs autonomy inference over the fraction observed.",
-    "fig6_6_correct_confident": "Fig 6.6 — correct & confident predictions (% of steps, C > 0.3) vs fraction "
-                                "observed; mean ± SE over subjects.",
-    "fig6_7_logloss_curve": "Fig 6.7 — log-loss (nats, eq. 6.16) vs fraction observed; Amnesic has no log-loss.",
+    "fig6_6_correct_confident": f"Fig 6.6 — correct & confident predictions (% of steps, C > {CONFIDENCE_THRESHOLD:g}) "
+                                "vs fraction observed, stage-one teleoperation trials (not the β-training trials), "
+                                "without and with a change of intent; mean ± SE over subjects.",
+    "fig6_7_logloss_curve": "Fig 6.7 — log-loss (nats, eq. 6.16) vs fraction observed, the same trials; Amnesic has "
+                            "no log-loss.",
     "fig6_8_logloss_bars": "Fig 6.8 — mean log-loss per method; brackets mark Bonferroni-corrected paired t-tests "
                            "(* p<.05, ** p<.01, *** p<.001).",
     "fig6_9_beta_compare": "Fig 6.9 — RBII-2 log-loss with each subject's own β* vs the other subjects' β* (¬β*).",
