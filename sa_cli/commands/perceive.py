@@ -127,6 +127,10 @@ def docking(
     ] = None,
     no_transform: Annotated[bool, typer.Option("--no-transform", help="Ignore a pose stored with the cloud "
                                                                        "(NPZ world_from_camera, /tf).")] = False,
+    ground_from_cloud: Annotated[bool, typer.Option(
+        "--ground-from-cloud", help="Estimate the camera height and tilt from the floor in the cloud (for "
+                                    "clouds without a recorded pose; says so when only a table top is in view).")
+    ] = False,
     ground_frame: Annotated[
         str | None, typer.Option("--ground-frame", help="Ground frame of a recording's /tf tree "
                                                          "[default: docking.ground_frame = base_footprint].")
@@ -152,6 +156,11 @@ def docking(
     Example:  sa perceive docking scenes/scene_0000_v+00.npz --out docking.json --png top.png
 
     Example:  sa perceive docking trial.mcap --topic /camera/depth/points --ground-frame base_footprint
+
+    With --ground-from-cloud the pose comes from the cloud: where the floor is in view, its plane gives
+    the camera height and up axis (the record's ground and pose_source say so).
+
+    Example:  sa perceive docking scenes/scene_0000_v+00.npz --ground-from-cloud --json
     """
     from sa_cli.algorithms.perception.docking import DockingConfig
     from sa_cli.config import build_config, replace
@@ -170,7 +179,8 @@ def docking(
     bar, advance = progress_callback("Docking", len(clouds))
     with bar:
         records, failures, raw = dock_clouds(clouds, cfg, units=units, topic=topic, index=index, time=time,
-                                             on_progress=advance, use_transform=use_transform)
+                                             on_progress=advance, use_transform=use_transform,
+                                             ground_from_cloud=ground_from_cloud)
     _require_some(records, failures)
     _warn_records(records)
     if out is not None:

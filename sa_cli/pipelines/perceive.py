@@ -19,7 +19,14 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.algorithms.perception.cloud import Cloud, camera_pose_from_transform
-from sa_cli.algorithms.perception.docking import DockingConfig, DockingResult, detect_docking, match_locations
+from sa_cli.algorithms.perception.docking import (
+    DockingConfig,
+    DockingResult,
+    GroundEstimate,
+    detect_docking,
+    estimate_ground,
+    match_locations,
+)
 from sa_cli.algorithms.perception.segment import Segmentation, SegmentConfig, segment_scene
 from sa_cli.config import replace as config_replace
 from sa_cli.errors import CloudError, ConfigError, SaError, SchemaError
@@ -137,16 +144,33 @@ def docking_record(cloud: Cloud, res: DockingResult, cfg: DockingConfig, pose_so
         "safe": loc.safe, "unobserved": loc.unobserved, "anchored": loc.anchored,
         "points_in_box": loc.points_in_box, "reason": loc.reason,
     } for k, loc in enumerate(res.locations)]
-    return {"cloud": _name(cloud), **cloud_info(cloud), "camera_height": cfg.camera_height,
-            "up_axis": [round(float(v), 6) for v in cfg.up_axis], "pose_source": pose_source,
-            "structures": structures, "locations": locations,
-            "n_safe": sum(loc.safe for loc in res.locations)}
+    record = {"cloud": _name(cloud), **cloud_info(cloud), "camera_height": cfg.camera_height,
+              "up_axis": [round(float(v), 6) for v in cfg.up_axis], "pose_source": pose_source,
+              "structures": structures, "locations": locations,
+              "n_safe": sum(loc.safe for loc in res.locations)}
+    if res.why:
+        record["no_locations_reason"] = res.why
+    return record
+
+
+POSE_OPTIONS = ("give the camera pose with --camera-height H and --set 'docking.up_axis=[x, y, z]', a recording's "
+                "/tf (--ground-frame), or an NPZ's world_from_camera")
+
+
+def ground_record(est: GroundEstimate) -> dict[str, Any]:
+    """JSON-able `GroundEstimate` (the record's ``ground``)."""
+    finite = bool(np.all(np.isfinite(est.up_axis)))
+    return {"kind": est.kind,
+            "camera_height": round(est.camera_height, 4) if math.isfinite(est.camera_height) else None,
+            "up_axis": [round(float(v), 6) for v in est.up_axis] if finite else None,
+            "tilt_deg": round(est.tilt_deg, 2) if math.isfinite(est.tilt_deg) else None,
+            "planes": est.planes, "reason": est.reason}
 
 
 def dock_clouds(
     specs: Sequence[str | Path], cfg: DockingConfig, *, units: str = "auto", topic: str | None = None,
     index: int | None = None, time: float | None = None, on_progress: Progress = None,
-    use_transform: bool = True,
+    use_transform: bool = True, ground_from_cloud: bool = False,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]], list[tuple[Cloud, DockingResult]]]:
     """Detect docking locations in each cloud.
 
@@ -156,6 +180,13 @@ def dock_clouds(
     that transform keeps `cfg`'s values, with a warning in the record. The record's ``camera_height``,
     ``up_axis`` and ``pose_source`` say which was used.
 
+    With `ground_from_cloud`, the pose comes from the cloud itself (`estimate_ground`, recorded as
+    ``ground``; it takes precedence over a stored pose): where the floor is in view, its plane gives the
+    camera height and up axis (``pose_source`` "ground-from-cloud"); where only a table top (or no
+    horizontal plane) is in view, the configured pose is kept and a warning says so and which options
+    give the pose. Whenever no location is found the record's ``no_locations_reason`` says why, and so
+    does a warning.
+
     Returns:
         (records, failures, [(cloud, result)] for plotting).
     """
@@ -164,8 +195,21 @@ def dock_clouds(
         try:
             cloud = load_cloud(spec, topic=topic, index=index, time=time, units=units)
             ccfg, source, notes = cfg, "config", []
-            pose = cloud.meta.get("world_from_camera") if use_transform else None
-            if pose is not None:
+            pose = cloud.meta.get("world_from_camera") if use_transform and not ground_from_cloud else None
+            ground = estimate_ground(cloud.xyz, cfg) if ground_from_cloud else None
+            if ground is not None and ground.kind == "floor":
+                ccfg = config_replace(cfg, camera_height=float(ground.camera_height),
+                                      up_axis=tuple(float(v) for v in ground.up_axis))
+                source = "ground-from-cloud"
+            elif ground is not None:
+                hint = ""
+                if ground.kind == "table_top":
+                    hint = (" (the table top gives the up axis: --set 'docking.up_axis=["
+                            + ", ".join(f"{v:.3f}" for v in ground.up_axis) + "]')")
+                notes.append(f"{ground.reason}; the clearance test needs the floor, so the configured pose "
+                             f"(camera {cfg.camera_height} m up, up axis {list(cfg.up_axis)}) was used: "
+                             f"{POSE_OPTIONS}{hint}")
+            elif pose is not None:
                 source = "world_from_camera"
             elif use_transform and cfg.ground_frame and is_recording(path := parse_cloud_spec(str(spec))[0]):
                 try:
@@ -178,6 +222,14 @@ def dock_clouds(
                 ccfg = config_replace(cfg, camera_height=h, up_axis=tuple(float(v) for v in up))
             res = detect_docking(cloud.xyz, ccfg)
             record = docking_record(cloud, res, ccfg, source)
+            if ground is not None:
+                record["ground"] = ground_record(ground)
+            if res.why:
+                seen = f" ({ground.reason})" if ground is not None and ground.kind == "floor" else ""
+                if ground is None and source == "config":
+                    seen = (" — the pose is the configured one (no pose stored with the cloud); "
+                            "--ground-from-cloud estimates it from the floor")
+                notes.append(f"no docking location: {res.why}{seen}")
             if notes:
                 record["warnings"] = [*record.get("warnings", []), *notes]
             records.append(record)

@@ -87,6 +87,11 @@ class DockingConfig:
         plate_max_radius: largest plate radius (m).
         plate_coverage: fraction of the circle's circumference present to call a cluster a plate.
         unobserved_fraction: a box with at least this fraction of hidden sample points is unobserved.
+        ground_voxel: voxel edge of the cloud `estimate_ground` searches for planes in (m).
+        ground_min_points: fewest voxels of a plane `estimate_ground` considers.
+        ground_max_tilt_deg: a single plane is horizontal when its normal is within this of `up_axis`.
+        ground_min_camera_height: a lone horizontal plane closer than this below the camera is a table
+            top, not the floor (m; the ch. 5 camera is 1.30 m up, tables at least 28 in).
         seed: RNG seed.
     """
 
@@ -124,6 +129,10 @@ class DockingConfig:
     plate_max_radius: float = 0.2
     plate_coverage: float = 0.7
     unobserved_fraction: float = 0.5
+    ground_voxel: float = 0.02
+    ground_min_points: int = 300
+    ground_max_tilt_deg: float = 60.0
+    ground_min_camera_height: float = 0.9
     seed: int = 0
 
     def validate(self) -> None:
@@ -143,6 +152,10 @@ class DockingConfig:
             raise ConfigError("docking.up_axis must be non-zero")
         if self.floor_margin >= self.box_height:
             raise ConfigError("docking.floor_margin must be below box_height")
+        if not self.ground_voxel > 0 or self.ground_min_points < 3:
+            raise ConfigError("docking.ground_voxel must be > 0 and ground_min_points >= 3")
+        if not 0 < self.ground_max_tilt_deg <= 180 or not self.ground_min_camera_height >= 0:
+            raise ConfigError("docking.ground_max_tilt_deg must be in (0, 180] and ground_min_camera_height >= 0")
 
 
 @dataclass(frozen=True)
@@ -209,11 +222,17 @@ class DockingLocation:
 
 @dataclass(frozen=True)
 class DockingResult:
-    """Structures and locations found in one cloud."""
+    """Structures and locations found in one cloud.
+
+    Attributes:
+        why: when no location was found, the reason (which step found nothing, with its numbers);
+            "" otherwise.
+    """
 
     structures: list[Structure]
     locations: list[DockingLocation]
     n_points: int
+    why: str = ""
 
 
 # --------------------------------------------------------------------------------------------
@@ -488,7 +507,169 @@ def detect_docking(xyz: np.ndarray, cfg: DockingConfig | None = None) -> Docking
                 shape=info["shape"], edge=e, anchored=anchored, points_in_box=count, safe=safe,
                 unobserved=unobserved, status=status, reason=reason,
             ))
-    return DockingResult(structures=structures, locations=locations, n_points=int(len(xyz)))
+    why = "" if locations else _why_nothing(height, high_all, high, planes, regions, structures, cfg)
+    return DockingResult(structures=structures, locations=locations, n_points=int(len(xyz)), why=why)
+
+
+def _why_nothing(height: np.ndarray, high_all: np.ndarray, high: np.ndarray, planes: list, regions: list,
+                 structures: list, cfg: DockingConfig) -> str:
+    """Which step of `detect_docking` found nothing, with its numbers."""
+    pose = f"camera {cfg.camera_height:.2f} m up, up axis {_fmt_vec(cfg.up_axis)}"
+    if not len(height):
+        return "the cloud has no points"
+    if not len(high_all):
+        return (f"no point is 28 in ({cfg.min_height:.2f} m) or more above the ground ({pose}; highest point "
+                f"{float(np.max(height)):.2f} m above the ground)")
+    if not planes:
+        return (f"no horizontal plane of at least {cfg.min_points} points 28 in or more above the ground ({pose}; "
+                f"{len(high_all)} points that high, {len(high)} of them on upward-facing surfaces)")
+    if not regions:
+        heights = ", ".join(f"{pl.height:.2f}" for pl in planes)
+        return (f"horizontal plane(s) at {heights} m above the ground, but no region of at least {cfg.min_points} "
+                f"points and {cfg.min_surface_width} m width ({pose})")
+    return (f"{len(structures)} surface(s) but no candidate location: no edge long enough for the ADA box "
+            f"({cfg.box_width:.2f} m) plus corner clearances")
+
+
+def _fmt_vec(v: object) -> str:
+    return "[" + ", ".join(f"{float(x):.3f}" for x in np.asarray(v, dtype=float)) + "]"
+
+
+@dataclass(frozen=True)
+class GroundEstimate:
+    """The camera's pose relative to the ground, estimated from the cloud itself (`estimate_ground`).
+
+    Attributes:
+        kind: "floor" (the floor is in view: `camera_height` and `up_axis` come from it), "table_top" (only
+            a table top is in view: `up_axis` from it, no camera height) or "none" (no horizontal plane).
+        camera_height: the camera's height above the floor (m; NaN unless kind is "floor").
+        up_axis: up in the cloud's frame (unit; NaN when kind is "none").
+        tilt_deg: angle between `up_axis` and the configured `DockingConfig.up_axis` (a level camera's).
+        planes: the horizontal planes found, lowest first: distance below the camera (m), voxels.
+        reason: one sentence saying what was found and how it was decided.
+    """
+
+    kind: str
+    camera_height: float
+    up_axis: np.ndarray
+    tilt_deg: float
+    planes: list[dict]
+    reason: str
+
+
+PARALLEL_DEG = 10.0
+"""Planes whose normals are within this angle are one family (floor and table tops are parallel)."""
+MIN_SEPARATION = 0.3
+"""Two parallel planes this far apart (m) with the camera above both are a floor and a surface on it."""
+
+
+def estimate_ground(xyz: np.ndarray, cfg: DockingConfig | None = None) -> GroundEstimate:
+    """Estimate the camera's height above the floor and its up axis from the planes in the cloud.
+
+    1. Up to six large planes by sequential RANSAC on a `ground_voxel` grid (≥ `ground_min_points`
+       voxels each), each normal oriented toward the camera (the origin): then the camera's distance to
+       the plane is its height above it.
+    2. Planes whose normals agree within 10° form a family. A family with two planes at least 0.3 m
+       apart is horizontal — a floor and a surface standing on it — whatever the frame's axes (the lowest
+       one is the floor). Otherwise the largest family within `ground_max_tilt_deg` of the configured
+       up axis is horizontal (a single plane: a walls' normal is ~90° from up).
+    3. A lone horizontal plane is the floor unless points lie below it (nothing in view is lower than
+       the floor) or it is closer than `ground_min_camera_height` below the camera; then it is a table
+       top, which gives the up axis but not the camera's height above the floor.
+
+    Args:
+        xyz: (N, 3) points in the camera frame.
+        cfg: options (`ground_*`, `up_axis` as the prior, `plane_threshold`, `seed`).
+
+    Returns:
+        The `GroundEstimate`.
+    """
+    from sa_cli.algorithms.perception.segment import _lsq_plane, ransac_plane
+
+    cfg = cfg or DockingConfig()
+    pts = np.asarray(xyz, dtype=np.float64)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    prior = np.asarray(cfg.up_axis, dtype=np.float64)
+    prior = prior / np.linalg.norm(prior)
+    nan3 = np.full(3, np.nan)
+    if len(pts) < 3:
+        return GroundEstimate("none", float("nan"), nan3, float("nan"), [], "the cloud has fewer than 3 points")
+    vox, _ = voxel_downsample(pts, cfg.ground_voxel)
+    threshold = max(cfg.plane_threshold, cfg.ground_voxel)
+    found: list[tuple[np.ndarray, float, int]] = []  # (normal toward the camera, distance, voxels)
+    rest = vox
+    for ss in np.random.SeedSequence([cfg.seed, 5]).spawn(6):
+        if len(rest) < cfg.ground_min_points:
+            break
+        fit = ransac_plane(rest, threshold, seed=ss)
+        if fit is None or len(fit.inliers) < cfg.ground_min_points:
+            break
+        n, d = fit.coefficients[:3].copy(), float(fit.coefficients[3])
+        if d < 0:
+            n, d = -n, -d
+        if d > 0.1:  # a plane through the camera has no side
+            found.append((n / np.linalg.norm(n), d, int(len(fit.inliers))))
+        rest = np.delete(rest, fit.inliers, axis=0)
+    families: list[list[int]] = []
+    for i, (n, _, _) in enumerate(found):  # greedy, largest planes first (RANSAC order)
+        for fam in families:
+            if float(n @ found[fam[0]][0]) >= np.cos(np.radians(PARALLEL_DEG)):
+                fam.append(i)
+                break
+        else:
+            families.append([i])
+
+    def spread(fam: list[int]) -> float:
+        ds = [found[i][1] for i in fam]
+        return max(ds) - min(ds)
+
+    def size(fam: list[int]) -> int:
+        return sum(found[i][2] for i in fam)
+
+    stacked = [f for f in families if spread(f) >= MIN_SEPARATION]
+    level = [f for f in families
+             if float(found[f[0]][0] @ prior) >= np.cos(np.radians(cfg.ground_max_tilt_deg))]
+    if stacked:
+        fam, how = max(stacked, key=size), "two parallel planes {sep:.2f} m apart: the lower is the floor"
+    elif level:
+        fam, how = max(level, key=size), ""
+    else:
+        summary = "; ".join(f"normal {_fmt_vec(n)} at {d:.2f} m ({c} voxels)" for n, d, c in found) or "none"
+        return GroundEstimate("none", float("nan"), nan3, float("nan"), [],
+                              f"no horizontal plane: no plane within {cfg.ground_max_tilt_deg:g}° of up "
+                              f"{_fmt_vec(prior)} and no two parallel planes {MIN_SEPARATION} m apart "
+                              f"(planes: {summary})")
+    fam = sorted(fam, key=lambda i: -found[i][1])  # lowest (farthest below the camera) first
+    low_n, low_d, _ = found[fam[0]]
+    for _ in range(3):  # refit the lowest plane on the full cloud (total least squares of its inliers)
+        near = np.abs(pts @ low_n + low_d) <= threshold
+        if np.count_nonzero(near) < 3:
+            break
+        refit = _lsq_plane(pts[near])
+        sign = 1.0 if refit[3] >= 0 else -1.0
+        low_n, low_d = sign * refit[:3] / np.linalg.norm(refit[:3]), sign * float(refit[3]) / np.linalg.norm(refit[:3])
+    found[fam[0]] = (low_n, low_d, found[fam[0]][2])
+    planes = [{"below_camera_m": round(found[i][1], 4), "voxels": found[i][2]} for i in fam]
+    up = low_n
+    tilt = float(np.degrees(np.arccos(np.clip(up @ prior, -1.0, 1.0))))
+    if stacked:
+        others = ", ".join(f"{low_d - found[i][1]:.2f}" for i in fam[1:] if low_d - found[i][1] >= MIN_SEPARATION)
+        reason = how.format(sep=spread(fam))
+        return GroundEstimate("floor", low_d, up, tilt, planes,
+                              f"floor {low_d:.2f} m below the camera ({reason}; horizontal plane(s) {others} m "
+                              f"above the floor)")
+    below = int(np.count_nonzero(pts @ up + low_d < -3 * threshold))
+    if below >= max(50, int(0.005 * len(pts))):
+        return GroundEstimate("table_top", float("nan"), up, tilt, planes,
+                              f"only a table top in view: the one horizontal plane, {low_d:.2f} m below the camera, "
+                              f"has {below} points below it, so it is not the floor")
+    if low_d < cfg.ground_min_camera_height:
+        return GroundEstimate("table_top", float("nan"), up, tilt, planes,
+                              f"only a table top in view: the one horizontal plane is {low_d:.2f} m below the camera "
+                              f"(a floor would be at least ground_min_camera_height = "
+                              f"{cfg.ground_min_camera_height} m)")
+    return GroundEstimate("floor", low_d, up, tilt, planes,
+                          f"floor {low_d:.2f} m below the camera (the lowest horizontal plane, nothing below it)")
 
 
 def _merge_parts(parts: list[np.ndarray], ground: np.ndarray, cfg: DockingConfig) -> list[np.ndarray]:
