@@ -11,9 +11,10 @@ run (one reach for a morsel), which `sa` reads as one recording of one trial::
 
 Streams become `DecodedTopic` tables named ``/<stream>`` (``/robot_position``, ``/input_info``, ...), with
 every column of the CSV under its header name and the ``timestamp`` column as the log time; the three
-metadata files become one-message topics ``/run_info``, ``/morsel``, ``/control_mode`` (so the decode cache
-holds everything a trial needs). `build_trials` turns a decoded run into its `Trial` through the
-``harmonic`` topic map (`data/schemas/topic-maps/harmonic.toml`).
+metadata files become topics ``/morsel``, ``/control_mode`` (one message at ``start_time``) and ``/run_info``
+(two messages, ``event`` = ``start`` at ``start_time`` and ``end`` at ``end_time``: the run's window as trial
+markers for ``sa study``), so the decode cache holds everything a trial needs. `build_trials` turns a
+decoded run into its `Trial` through the ``harmonic`` topic map (`data/schemas/topic-maps/harmonic.toml`).
 
 Timestamps: HARPLab's playback reader for dataset 0.5.0 adds ``start_time`` to every CSV ``timestamp``
 (the 0.5.0 "new time reference"); older releases store epoch seconds. A stream whose timestamps are all
@@ -287,13 +288,15 @@ def read_stream(
     return header, cols
 
 
-def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float]:
+def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float, float]:
     info = read_run_info(run)
     out: dict[str, dict[str, Any]] = {}
+    # two messages, at start_time ("start") and end_time ("end"): the run's window, usable as trial markers
     out["/run_info"] = {
-        k: (np.array([float(v)]) if isinstance(v, (int, float)) and not isinstance(v, bool)
-            else np.array([str(v)], dtype=object))
-        for k, v in info.items()
+        "event": np.array(["start", "end"], dtype=object),
+        **{k: (np.array([float(v)] * 2) if isinstance(v, (int, float)) and not isinstance(v, bool)
+               else np.array([str(v)] * 2, dtype=object))
+           for k, v in info.items()},
     }
     try:
         morsels = read_morsels(run)
@@ -305,14 +308,14 @@ def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float]:
             mat = morsels.transforms[i]
             cols[f"morsel{i}"] = (np.full((1, 16), np.nan) if mat is None else mat.reshape(1, 16)).astype(float)
         cols["stated_goal"] = np.array([-1 if morsels.stated_goal is None else morsels.stated_goal], np.int64)
-        for key in ("goal_success", "any_success"):
+        for key in ("goal_success", "any_success"):  # 1, 0, NaN when the file does not say
             v = getattr(morsels, key)
-            cols[key] = np.array([-1 if v is None else int(v)], np.int64)
+            cols[key] = np.array([np.nan if v is None else float(v)])
         out["/morsel"] = cols
     if (run / CONTROL_MODE_FILE).is_file():
         with contextlib.suppress(SchemaError):  # reported by decode_run, raised when a trial needs it
             out["/control_mode"] = {"data": np.array([read_control_mode(run)], dtype=object)}
-    return out, info["start_time"]
+    return out, info["start_time"], info["end_time"]
 
 
 def decode_run(
@@ -331,8 +334,8 @@ def decode_run(
     from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
 
     run = Path(path)
-    meta, start_time = _meta_columns(run)
-    start_ns = int(stream_times(np.array([start_time]), 0.0)[0])
+    meta, start_time, end_time = _meta_columns(run)
+    start_ns, end_ns = (int(v) for v in stream_times(np.array([start_time, end_time]), 0.0))
     problems: list[str] = []
     for f in (MORSEL_FILE, CONTROL_MODE_FILE):
         if not (run / f).is_file():
@@ -353,8 +356,9 @@ def decode_run(
     all_topics = [*(f"/{n}" for n in names), *meta]
     chosen = set(select(all_topics)) | set(META_TOPICS) if select is not None else None
     for topic, cols in meta.items():
-        infos.append(TopicInfo(topic, f"harmonic/{topic[1:]}", 1, None, start_ns, start_ns, "yaml"))
-        decoded[topic] = DecodedTopic(topic, f"harmonic/{topic[1:]}", np.array([start_ns], np.int64), cols)
+        ns = np.array([start_ns, end_ns] if topic == "/run_info" else [start_ns], np.int64)
+        infos.append(TopicInfo(topic, f"harmonic/{topic[1:]}", ns.size, None, int(ns[0]), int(ns[-1]), "yaml"))
+        decoded[topic] = DecodedTopic(topic, f"harmonic/{topic[1:]}", ns, cols)
     for name in names:
         topic = f"/{name}"
         listed_only = bool((skip and topic in skip) or (wanted is not None and topic not in wanted)
@@ -577,7 +581,7 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list
     if stated_name not in goal_names:
         what = f"stated_goal {stated} is not a non-null morsel" if stated >= 0 else "stated_goal is null"
         warnings.warn(f"{run}: {what}; true goal unknown", stacklevel=2)
-    gs, anys = int(mc["goal_success"][0]), int(mc["any_success"][0])
+    gs, anys = float(mc["goal_success"][0]), float(mc["any_success"][0])
     defaults = dict(topic_map.defaults)
     info = TrialInfo(
         study=str(defaults.get("study", "harmonic")),
@@ -596,8 +600,8 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list
     return [Trial.create(
         info=info, trial_id=trial_id, source=str(run), start_ns=start, t=(grid - start) / 1e9, x=x, q=q, u_h=u_h,
         gripper=np.zeros(n), mode=np.full(n, -1), goals=goals, goal_names=goal_names, true_goal=true_goal,
-        success=None if gs < 0 else bool(gs),
-        extra={"control_mode": control_mode, "any_success": None if anys < 0 else bool(anys),
+        success=None if np.isnan(gs) else bool(gs),
+        extra={"control_mode": control_mode, "any_success": None if np.isnan(anys) else bool(anys),
                "end_ns": end, **kw_extra},
         **kw,
     )]
