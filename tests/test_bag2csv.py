@@ -422,3 +422,16 @@ def test_many_distinct_texts_take_the_kernel_path(tmp_path: Path) -> None:
     write_topic(tmp_path / "s", "_words.csv", ["data"], rows)
     got = decode_recording(tmp_path / "s").topics["/words"].cols["data"].tolist()
     assert got == [f"w{i}" if i % 3 else ("" if i % 2 else f"q{i}") for i in range(n)]
+
+
+def test_cli_info_prints_columns_types_and_clocks(session: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as done:
+        main(["log", "info", str(session)])
+    assert done.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "bag2csv, 8 messages" in out
+    assert "/robot_state (_robot_state.csv): seq int64, secs int64, nsecs int64, frame_id str, " in out
+    assert "robot_continuous_position float64[2], flag bool, mode str, gain float64" in out
+    assert "(placeholders dropped: header, stamp, nested)" in out
+    assert "/cmd/twist (_slash_cmd_slash_twist.csv): linear.x float64" in out and "names str[]" in out
+    assert "rosbagTimestamp since the bag's start" in out and "bag start ≈ 2020-02-28 01:59:07.052 UTC" in out
