@@ -266,6 +266,7 @@ def read_stream(
     try:
         df = pd.read_csv(path, low_memory=False,
                          usecols=(lambda c: str(c).strip() == "timestamp") if times_only else None)
+        full = [str(c).strip() for c in pd.read_csv(path, nrows=0).columns] if times_only else None
     except pd.errors.EmptyDataError:
         raise SchemaError("empty file (no header row)", path) from None
     except Exception as exc:  # whatever a damaged file raises is that file's error
@@ -285,7 +286,7 @@ def read_stream(
                 ["" if v != v else str(v) for v in s], dtype=object)
     if cols["timestamp"].dtype == object:
         raise SchemaError("column 'timestamp' holds non-numbers", path)
-    return header, cols
+    return full or header, cols
 
 
 def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float, float]:
@@ -318,6 +319,22 @@ def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float, float]:
     return out, info["start_time"], info["end_time"]
 
 
+def _streams_and_problems(run: Path) -> tuple[list[str], list[str]]:
+    """The run's stream names (CSV stems) and its problems: missing or unreadable metadata, missing streams."""
+    problems: list[str] = []
+    for f, reader_ in ((MORSEL_FILE, read_morsels), (CONTROL_MODE_FILE, read_control_mode)):
+        if not (run / f).is_file():
+            problems.append(f"{f}: missing")
+            continue
+        try:
+            reader_(run)
+        except SchemaError as exc:
+            problems.append(f"{f}: {exc.message}")
+    names = sorted(p.stem for p in (run / TEXT_DIR).glob("*.csv") if not p.name.startswith("."))
+    problems += [f"{TEXT_DIR}/{s}.csv: missing" for s in STREAMS if s not in names]
+    return names, problems
+
+
 def decode_run(
     path: str | Path,
     topics: set[str] | None = None,
@@ -336,20 +353,7 @@ def decode_run(
     run = Path(path)
     meta, start_time, end_time = _meta_columns(run)
     start_ns, end_ns = (int(v) for v in stream_times(np.array([start_time, end_time]), 0.0))
-    problems: list[str] = []
-    for f in (MORSEL_FILE, CONTROL_MODE_FILE):
-        if not (run / f).is_file():
-            problems.append(f"{f}: missing")
-    for f, reader_ in ((MORSEL_FILE, read_morsels), (CONTROL_MODE_FILE, read_control_mode)):
-        if (run / f).is_file():
-            try:
-                reader_(run)
-            except SchemaError as exc:
-                problems.append(f"{f}: {exc.message}")
-    names = sorted({p.stem for p in (run / TEXT_DIR).glob("*.csv") if not p.name.startswith(".")} | set())
-    for s in STREAMS:
-        if s not in names:
-            problems.append(f"{TEXT_DIR}/{s}.csv: missing")
+    names, problems = _streams_and_problems(run)
     wanted = None if topics is None else set(topics)
     decoded: dict[str, DecodedTopic] = {}
     infos: list[TopicInfo] = []
@@ -387,16 +391,31 @@ def open_run(path: str | Path, topics: set[str] | None = None) -> tuple[list[Raw
     """Raw topics of a run for `reader.open_recording` (times and counts; payloads are not kept)."""
     from sa_cli.replay.mcap_io import RawTopic
 
-    rec = decode_run(path, topics)
+    run = Path(path)
+    meta, start_time, end_time = _meta_columns(run)
+    start_ns, end_ns = (int(v) for v in stream_times(np.array([start_time, end_time]), 0.0))
+    names, problems = _streams_and_problems(run)
     raws = []
-    for i in rec.infos:
-        dt = rec.topics.get(i.topic)
-        ns = dt.log_ns if dt is not None else np.zeros(0, np.int64)
-        header = ",".join(dt.cols) if dt is not None else ""
-        n = ns.shape[0]
-        raws.append(RawTopic(i.topic, i.msgtype, i.encoding, "", header, ns, b"", np.zeros(n, np.int64),
-                             np.zeros(n, np.int64)))
-    return raws, rec.problems
+
+    def raw(topic: str, encoding: str, header: list[str], ns: np.ndarray) -> RawTopic:
+        z = np.zeros(ns.shape[0], np.int64)
+        return RawTopic(topic, f"harmonic/{topic[1:]}", encoding, "", ",".join(header), ns, b"", z, z)
+
+    for topic, cols in meta.items():
+        raws.append(raw(topic, "yaml", list(cols), np.array([start_ns, end_ns] if topic == "/run_info"
+                                                            else [start_ns], np.int64)))
+    for name in names:
+        if topics is not None and f"/{name}" not in topics:
+            continue
+        try:
+            got = read_stream(run, name, times_only=True)  # counts and times only: no column is parsed
+        except SchemaError as exc:
+            problems.append(f"{TEXT_DIR}/{name}.csv: {exc.message}")
+            continue
+        assert got is not None
+        header, cols = got
+        raws.append(raw(f"/{name}", "csv", header, np.sort(stream_times(cols["timestamp"], start_time))))
+    return raws, problems
 
 
 # --------------------------------------------------------------------------------------------- trials
