@@ -21,6 +21,7 @@ from sa_cli.commands._common import (
     echo,
     executor_option,
     info,
+    print_json,
     print_result,
     progress_callback,
     set_verbosity,
@@ -173,6 +174,7 @@ def analyze(
     workers: StudyWorkersOpt = 2,
     executor: ExecutorOpt = "process",
     scheduler: SchedulerOpt = None,
+    svg: Annotated[bool, typer.Option("--svg", help="Also write every figure as SVG.")] = False,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -197,12 +199,12 @@ def analyze(
     st = _load(study, root)
     run = _read(st, workers, executor, scheduler, analyze=True)
     data, results, quest = run.data, run.results, run.questionnaire
-    write_run(run, out, force)
+    write_run(run, out, force, ("png", "svg") if svg else ("png",))
     problems = list(data.problems) + (list(quest["problems"]) if quest else [])
     for path, msg in problems:
         warn(f"{path}: {msg}")
-    if json_out:
-        print_result(summary(run), failures=problems)
+    if json_out:  # the shape of docs/studies.md; the problems are on stderr and in RUN/problems.csv
+        print_json(summary(run))
         return
     first = st.design.within[0]
     echo(f"{results.n_trials} trials, {data.n_sessions} sessions, {results.n_subjects} subjects "

@@ -449,7 +449,7 @@ def summary(run: StudyRun) -> dict[str, Any]:
 
 
 def _records(df: pd.DataFrame | None) -> list[dict[str, Any]]:
-    return [] if df is None else df.astype(object).where(df.notna(), None).to_dict("records")
+    return [] if df is None else df.to_dict("records")  # NaN becomes null in write_json
 
 
 def _long(results: Any, attr: str) -> pd.DataFrame:
@@ -470,11 +470,12 @@ def _stats_dict(results: Any) -> dict[str, Any]:
     return out
 
 
-def write_run(run: StudyRun, out: str | Path, force: bool = False) -> Path:
+def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tuple[str, ...] = ("png",)) -> Path:
     """Write the run directory of `sa study analyze` (built in a hidden sibling, renamed into place).
 
     Layout (docs/studies.md): ``trials.csv``/``.parquet``, ``cells.csv``, ``stats.json``, ``stats/*.csv``,
-    ``figures/*.png|svg``, ``questionnaire/*``, ``problems.csv``, ``report.html``, ``manifest.json``.
+    ``figures/*.png`` (and ``.svg`` when in ``formats``), ``questionnaire/*``, ``problems.csv``, ``report.html``,
+    ``manifest.json``.
 
     Raises:
         OutputExistsError: ``out`` exists and not ``force``.
@@ -510,7 +511,7 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False) -> Path:
         quest_json: dict[str, Any] | None = None
         fig_dir = tmp / "figures"
         units = {n: m.unit for n, m in study.metrics.items()}
-        figs = R.draw_figures(res, units, levels, fig_dir, "metrics")
+        figs = R.draw_figures(res, units, levels, fig_dir, "metrics", formats)
         sections = [R.metric_section(m, first, [], units[name], study.metrics[name].description, design.aggregate,
                                      study.tests.posthoc) for name, m in res.metrics.items()]
         sections.append("".join(R._img(p, c) for p, c in figs))
@@ -545,12 +546,12 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False) -> Path:
                         q_sections.append(R.metric_section(m, first, [], "0–100", "NASA-TLX " + (
                             "weighted by the 15 pairwise comparisons" if name == "tlx_weighted" else
                             "raw (mean of the six ratings)"), "mean", study.tests.posthoc))
-                    figs = R.draw_figures(qres, {n: "0–100" for n in qres.metrics}, levels, fig_dir, "tlx")
+                    figs = R.draw_figures(qres, {n: "0–100" for n in qres.metrics}, levels, fig_dir, "tlx", formats)
                     q_sections.append("".join(R._img(p, c) for p, c in figs))
                 else:
                     items = list(qres.metrics)
                     fig = R.fig_likert(part["table"], items, first, levels, part["scale"])
-                    paths = R.save_figure(fig, fig_dir, "q_likert", force=True)
+                    paths = R.save_figure(fig, fig_dir, "q_likert", force=True, formats=formats)
                     rows = []
                     for item, m in qres.metrics.items():
                         med = {lv: m.pooled["median"].get(lv) for lv in levels}

@@ -52,7 +52,8 @@ def _order(values: Sequence[str], order: Sequence[str]) -> list[str]:
     return [v for v in order if v in vals] + sorted(v for v in vals if v not in order)
 
 
-def save_figure(fig: Figure, out_dir: str | Path, name: str, force: bool = False) -> list[Path]:
+def save_figure(fig: Figure, out_dir: str | Path, name: str, force: bool = False,
+                formats: Sequence[str] = ("png", "svg")) -> list[Path]:
     """Write ``name.png`` (120 dpi) and ``name.svg`` into ``out_dir`` atomically (byte-reproducible).
 
     Args:
@@ -60,9 +61,10 @@ def save_figure(fig: Figure, out_dir: str | Path, name: str, force: bool = False
         out_dir: directory (created).
         name: file stem.
         force: overwrite existing files.
+        formats: the formats written (default PNG and SVG).
 
     Returns:
-        The two paths.
+        The paths, in the order of ``formats``.
 
     Raises:
         OutputExistsError: a file exists and not ``force``.
@@ -70,7 +72,7 @@ def save_figure(fig: Figure, out_dir: str | Path, name: str, force: bool = False
     import matplotlib
 
     out = []
-    for ext in ("png", "svg"):
+    for ext in formats:
         path = Path(out_dir) / f"{name}.{ext}"
         # fixed SVG ids and no date: the same data give byte-identical files
         with atomic_path(path, force) as tmp, matplotlib.rc_context({"svg.hashsalt": "sa-report"}):

@@ -203,20 +203,21 @@ def fig_likert(table: pd.DataFrame, items: Sequence[str], factor: str, levels: S
     k = len(scale)
     colors = [_diverging(i, k) for i in range(k)]
     rows = [(item, lv) for item in items for lv in levels]
-    fig = Figure(figsize=(7.5, 0.9 + 0.22 * len(rows)), layout="constrained")
+    fig = Figure(figsize=(7.5, 0.9 + 0.22 * len(rows)))
+    fig.subplots_adjust(left=0.3, right=0.98, top=0.98, bottom=0.6 / (0.9 + 0.22 * len(rows)) + 0.02)
     ax = fig.add_subplot()
     y = np.arange(len(rows))[::-1]
+    shares = np.zeros((len(rows), k))
     labels = []
-    for yi, (item, lv) in zip(y, rows, strict=True):
+    for r, (item, lv) in enumerate(rows):
         v = table.loc[table[factor].astype(str) == lv, item].dropna().to_numpy(float)
         counts = np.array([(v == i + 1).sum() for i in range(k)], float)
-        share = counts / counts.sum() if counts.sum() else counts
-        left = 0.0
-        for i in range(k):
-            ax.barh(yi, share[i], left=left, color=colors[i], height=0.8,
-                    label=scale[i] if yi == y[0] else None)
-            left += share[i]
+        shares[r] = counts / counts.sum() if counts.sum() else counts
         labels.append(f"{item} · {lv} (n = {len(v)})")
+    left = np.zeros(len(rows))
+    for i in range(k):
+        ax.barh(y, shares[:, i], left=left, color=colors[i], height=0.8, label=scale[i])
+        left += shares[:, i]
     ax.set_yticks(y, labels, fontsize=6)
     ax.set_xlim(0, 1)
     ax.set_xlabel("share of responses")
@@ -301,7 +302,7 @@ def _tbl(df: pd.DataFrame) -> str:
 def _img(path: Path, caption: str) -> str:
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     return (f"<figure><img alt='{html.escape(path.stem)}' src='data:image/png;base64,{data}'>"
-            f"<figcaption>{html.escape(caption)} (figures/{html.escape(path.name)}, .svg)</figcaption></figure>")
+            f"<figcaption>{html.escape(caption)} (figures/{html.escape(path.name)})</figcaption></figure>")
 
 
 def metric_section(res: Any, factor: str, figures: Sequence[tuple[Path, str]], unit: str = "",
@@ -343,21 +344,21 @@ def page(title: str, body: Sequence[str]) -> str:
 
 
 def draw_figures(results: Any, units: Mapping[str, str], levels: Sequence[str], fig_dir: Path,
-                 stem: str) -> list[tuple[Path, str]]:
+                 stem: str, formats: Sequence[str] = ("png",)) -> list[tuple[Path, str]]:
     """Write the within-subject and learning-effect figures of every metric of a
-    :class:`~sa_cli.study.analysis.StudyResults` (PNG + SVG); returns (PNG path, caption) pairs."""
+    :class:`~sa_cli.study.analysis.StudyResults` (``formats``, PNG first); returns (PNG path, caption) pairs."""
     design = results.design
     first = design.within[0]
     names = list(results.metrics)
     out = []
     fig = fig_within(results.cells, [(m, units.get(m, "")) for m in names], first, design.subject, levels)
-    paths = save_figure(fig, fig_dir, f"{stem}_by_{first}", force=True)
+    paths = save_figure(fig, fig_dir, f"{stem}_by_{first}", force=True, formats=formats)
     out.append((paths[0], f"Per {first}: a box of the subject means (n per box below it), each subject's means "
                           "joined by a line."))
     blocks = {m: r.blocks for m, r in results.metrics.items() if r.blocks is not None}
     if blocks and design.block:
         fig = fig_blocks(blocks, units, design.block, first, levels)
-        paths = save_figure(fig, fig_dir, f"{stem}_by_{design.block}", force=True)
+        paths = save_figure(fig, fig_dir, f"{stem}_by_{design.block}", force=True, formats=formats)
         out.append((paths[0], f"Learning effect: mean ± 95% CI over subjects per {design.block} and {first} "
                               "(n subjects per point in the legend)."))
     return out
