@@ -89,6 +89,8 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
         args = [a for a in typing.get_args(hint) if a is not type(None)]
         if value is None:
             return None
+        if float in args and isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
         for arg in args:
             try:
                 return _coerce(value, arg, where)
@@ -191,7 +193,11 @@ def build_config(
     if path is not None:
         data = load_toml(path)
         if section is not None:
-            data = dict(data.get(section, {}))
+            table = data.get(section, {})
+            if not isinstance(table, dict):
+                raise ConfigError(f"[{section}] must be a table, got {table!r}", path)
+            data = dict(table)
+    file_data = data
     for text in overrides or []:
         keys, value = parse_override(text)
         nested: dict[str, Any] = {keys[-1]: value}
@@ -199,6 +205,11 @@ def build_config(
             nested = {k: nested}
         data = merge(data, nested)
     base = dataclasses.asdict(cls())  # type: ignore[call-arg]
+    if path is not None:  # a bad value in the file is the file's error (the message names it)
+        try:
+            from_dict(cls, merge(base, file_data), section or "")
+        except ConfigError as exc:
+            raise ConfigError(exc.message, exc.path or path) from None
     return from_dict(cls, merge(base, data), section or "")
 
 

@@ -114,10 +114,17 @@ def _bound_chunks(reader: Any, path: Path) -> None:
 
     from sa_cli.replay.mcap_io import bounded_decompress
 
+    file_size = path.stat().st_size
     for ci in reader.chunk_infos:
         chunk = reader.chunks.get(ci.pos)
         if chunk is None:
             continue
+        if chunk.datapos + chunk.datasize > file_size:
+            raise LogFormatError(
+                f"chunk at byte {ci.pos} declares {chunk.datasize:,} data bytes, beyond the end of the file "
+                "(truncated or corrupt)",
+                path,
+            )
         reader.bio.seek(ci.pos)
         header = Header.read(reader.bio, RecordType.CHUNK)
         size, compression = header.get_uint32("size"), header.get_string("compression")
