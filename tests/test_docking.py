@@ -307,3 +307,15 @@ def test_score_docking_excludes_unobserved_by_hand(tmp_path: Path) -> None:
     srow = strict.set_index(["configuration", "view"]).loc[("all", "all")]
     assert srow[["TP", "FP", "TN", "FN", "excluded"]].tolist() == [1, 1, 1, 0, 0]
     assert srow["accuracy"] == pytest.approx(2 / 3)
+
+
+def test_far_side_hidden_by_a_panel_is_unobserved_with_the_range_test() -> None:
+    # A panel under the table (floor to 0.70 m, across its width, 0.45 m in from the near edge) hides the
+    # space under the far edge from a camera 1.3 m up; the table top alone does not.
+    gx, hs = np.meshgrid(np.arange(-0.8, 0.8 + 1e-9, 0.01), np.arange(0.0, 0.70, 0.01))
+    panel = _level(gx.ravel(), np.full(gx.size, 2.45), hs.ravel())
+    xyz = np.vstack([rect_scene(obstacle=False), panel])
+    far = [loc for loc in detect_docking(xyz).locations if loc.ground[1] > 2.9]
+    assert len(far) == 3 and all(loc.safe and loc.status == "unobserved" for loc in far)
+    old = [loc for loc in detect_docking(xyz, DockingConfig(visibility="surfaces")).locations if loc.ground[1] > 2.9]
+    assert len(old) == 3 and all(loc.status == "safe" for loc in old)  # the table-top-only test misses the panel

@@ -87,6 +87,13 @@ class DockingConfig:
         plate_max_radius: largest plate radius (m).
         plate_coverage: fraction of the circle's circumference present to call a cluster a plate.
         unobserved_fraction: a box with at least this fraction of hidden sample points is unobserved.
+        visibility: how a box sample point is judged hidden: ``"range"`` (default) — the cloud's own
+            range image: no return along the sample's ray, or a return nearer than the sample by more
+            than `visibility_margin` (anything in front of it: the table top, a chair, a panel);
+            ``"surfaces"`` — only the detected table tops and the field of view hide it (the earlier
+            test; it misses what chairs, boxes and panels hide).
+        visibility_cell_deg: angular cell of the range image (degrees).
+        visibility_margin: a return this much nearer than the sample hides it (m).
         ground_voxel: voxel edge of the cloud `estimate_ground` searches for planes in (m).
         ground_min_points: fewest voxels of a plane `estimate_ground` considers.
         ground_max_tilt_deg: a single plane is horizontal when its normal is within this of `up_axis`.
@@ -129,6 +136,9 @@ class DockingConfig:
     plate_max_radius: float = 0.2
     plate_coverage: float = 0.7
     unobserved_fraction: float = 0.5
+    visibility: str = "range"
+    visibility_cell_deg: float = 0.5
+    visibility_margin: float = 0.05
     ground_voxel: float = 0.02
     ground_min_points: int = 300
     ground_max_tilt_deg: float = 60.0
@@ -146,6 +156,10 @@ class DockingConfig:
             raise ConfigError("docking.min_points >= 3, max_box_points >= 1 and max_planes >= 1 required")
         if self.anchoring not in ("auto", "edges", "objects"):
             raise ConfigError("docking.anchoring must be auto, edges or objects")
+        if self.visibility not in ("range", "surfaces"):
+            raise ConfigError("docking.visibility must be range or surfaces")
+        if not self.visibility_cell_deg > 0 or not self.visibility_margin >= 0:
+            raise ConfigError("docking.visibility_cell_deg must be > 0 and visibility_margin >= 0")
         if not 0 < self.circle_support <= 1 or not 0 < self.unobserved_fraction <= 1:
             raise ConfigError("docking.circle_support and unobserved_fraction must be in (0, 1]")
         if np.linalg.norm(self.up_axis) == 0:
@@ -373,6 +387,37 @@ def _visibility(samples: np.ndarray, sample_h: np.ndarray, structures_geo: list[
     return hidden
 
 
+class RangeImage:
+    """The cloud's nearest return per angular cell, seen from the camera (the origin).
+
+    Directions are (azimuth, elevation) in the ground basis of `detect_docking`: azimuth about up,
+    elevation above the horizontal. Cells of `cell_deg`; a cell without a return holds +inf.
+    """
+
+    def __init__(self, ground: np.ndarray, rel_height: np.ndarray, cell_deg: float) -> None:
+        self.cell = np.radians(cell_deg)
+        self.n_az = int(np.ceil(2 * np.pi / self.cell))
+        self.n_el = int(np.ceil(np.pi / self.cell)) + 1
+        self.grid = np.full((self.n_az, self.n_el), np.inf)
+        if len(ground):
+            ia, ie, r = self._cells(ground, rel_height)
+            np.minimum.at(self.grid, (ia, ie), r)
+
+    def _cells(self, ground: np.ndarray, rel_height: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        horiz = np.hypot(ground[:, 0], ground[:, 1])
+        az = np.arctan2(ground[:, 0], ground[:, 1])
+        el = np.arctan2(rel_height, horiz)
+        ia = np.clip(((az + np.pi) / self.cell).astype(np.int64), 0, self.n_az - 1)
+        ie = np.clip(((el + np.pi / 2) / self.cell).astype(np.int64), 0, self.n_el - 1)
+        return ia, ie, np.hypot(horiz, rel_height)
+
+    def hidden(self, ground: np.ndarray, rel_height: np.ndarray, margin: float) -> np.ndarray:
+        """Whether each point is unseen: no return along its ray, or a return nearer than it by > margin."""
+        ia, ie, r = self._cells(ground, rel_height)
+        nearest = self.grid[ia, ie]
+        return ~np.isfinite(nearest) | (nearest < r - margin)
+
+
 def detect_docking(xyz: np.ndarray, cfg: DockingConfig | None = None) -> DockingResult:
     """Docking locations in one cloud (module docstring; dissertation §5.2).
 
@@ -434,6 +479,8 @@ def detect_docking(xyz: np.ndarray, cfg: DockingConfig | None = None) -> Docking
     el = np.arctan2(cfg.camera_height - h_s, np.linalg.norm(g_s, axis=1))
     az_range = (float(np.percentile(az, 0.5)), float(np.percentile(az, 99.5))) if len(az) else (0.0, 0.0)
     el_range = (float(np.percentile(el, 0.5)), float(np.percentile(el, 99.5))) if len(el) else (0.0, 0.0)
+    ranges = (RangeImage(ground, height - cfg.camera_height, cfg.visibility_cell_deg)
+              if cfg.visibility == "range" else None)
 
     band = np.flatnonzero((height >= cfg.floor_margin) & (height <= cfg.box_height))
     band_g = ground[band]
@@ -492,7 +539,10 @@ def detect_docking(xyz: np.ndarray, cfg: DockingConfig | None = None) -> Docking
             count = int(points_in_convex_polygon(band_g[near], foot).sum()) if len(near) else 0
             safe = count < cfg.max_box_points
             samples, sample_h = _box_samples(foot, cfg)
-            hidden = _visibility(samples, sample_h, geo, cfg, az_range, el_range)
+            if ranges is not None:
+                hidden = ranges.hidden(samples, sample_h - cfg.camera_height, cfg.visibility_margin)
+            else:
+                hidden = _visibility(samples, sample_h, geo, cfg, az_range, el_range)
             unobserved = bool(safe and hidden.mean() >= cfg.unobserved_fraction)
             if not safe:
                 status, reason = "blocked", f"{count} points inside the ADA box (limit {cfg.max_box_points})"
