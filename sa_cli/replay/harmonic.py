@@ -24,6 +24,7 @@ below `RELATIVE_BELOW_S` (1e9 s, September 2001 as an epoch) is read as seconds 
 from __future__ import annotations
 
 import contextlib
+import functools
 import re
 import warnings
 from dataclasses import dataclass
@@ -446,13 +447,18 @@ def _columns(dt: DecodedTopic, names: list[str], run: Path) -> np.ndarray:
     return np.stack(out, axis=1)
 
 
+@functools.lru_cache(maxsize=1)
+def _mico() -> Any:
+    """One headless MICO per process (loading it costs 0.1 s; FK only teleports its joints)."""
+    from sa_cli.sim.arm import Arm
+
+    return Arm("mico", gravity=False)
+
+
 def fk_orientation(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tool-frame position and orientation (x, y, z, w) of (N, 6) MICO joint angles (rad) with sa's MICO
     model (`sa_cli.sim.arm`, m1n6s200)."""
-    from sa_cli.sim.arm import Arm
-
-    with Arm("mico", gravity=False) as arm:
-        pos, quat = arm.fk_many(np.asarray(joints, float))
+    pos, quat = _mico().fk_many(np.asarray(joints, float))
     return pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)  # PyBullet's are unit to ~1e-7 only
 
 
@@ -555,6 +561,10 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list
     u_h = rs.hold(uts, _columns(ut, [f"{uf}_{s}" for s in TWIST_SUFFIXES], run)[uidx], grid, snap, timeout)
 
     at, af = stream("robot_cmd", False)
+    exec_cols = [f"{af}_{s}" for s in TWIST_SUFFIXES]
+    if at is not None and not any(c in at.cols for c in exec_cols):  # optional signal: absent, not an error
+        warnings.warn(f"{run}: {_file_of(at.topic)} has no {af}_* columns; no executed twist", stacklevel=2)
+        at = None
     if at is not None:
         ats, aidx = window(at)
         kw["u_robot"] = rs.hold(ats, _columns(at, [f"{af}_{s}" for s in TWIST_SUFFIXES], run)[aidx], grid, snap,
