@@ -16,7 +16,6 @@ read once (in ``workers`` processes) and the same library functions as the comma
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -83,7 +82,7 @@ def run_demo(
         SaError: any stage failed on its inputs.
     """
     from sa_cli.algorithms.inference import InferenceConfig
-    from sa_cli.pipelines.fit_beta import fit_beta_trials, output_paths
+    from sa_cli.pipelines.fit_beta import compare_test_record, fit_beta_trials, output_paths
     from sa_cli.pipelines.replay import betas_for, read_betas, write_run
     from sa_cli.pipelines.summarize import summarize_run
     from sa_cli.replay import expand_paths, load_many
@@ -128,7 +127,7 @@ def run_demo(
             write_table(fit.compare, targets["compare"], force=force)
         write_json(targets["manifest"], build_manifest([logs], {"inference": cfg}, seed, extra={
             "subjects": list(fit.fits), "skipped": [list(x) for x in fit.skipped],
-            "test": None if fit.test is None else dataclasses.asdict(fit.test)}), force=True)
+            "test": compare_test_record(fit.compare)}), force=True)
         advance()
     timings["fit_beta"] = time.perf_counter() - t0
 
