@@ -194,6 +194,13 @@ def test_cache_round_trip_and_hash_skips_videos(tree: tuple[Path, list[RunSpec]]
     assert load_trials(run, topic_map="harmonic", cache_dir=tmp_path / "c")[0].info.assistance == "harmonic-3"
 
 
+def test_log_convert_refuses(tree: tuple[Path, list[RunSpec]], tmp_path: Path,
+                             capsys: pytest.CaptureFixture[str]) -> None:
+    top, _ = tree
+    code, err = _sa(["log", "convert", str(top / "p101/run/001"), str(tmp_path / "x.mcap"), "--to", "mcap"], capsys)
+    assert code == 2 and "a HARMONIC run cannot be converted" in err and not (tmp_path / "x.mcap").exists()
+
+
 def test_log_info(tree: tuple[Path, list[RunSpec]]) -> None:
     top, _ = tree
     res = runner.invoke(app, ["log", "info", str(top / "p101/run/001"), "--json", "--no-cache"])

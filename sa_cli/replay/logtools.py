@@ -184,6 +184,12 @@ def convert(src: str | Path, dst: str | Path, to: str, force: bool = False, stor
             "(every sa command reads the folder as it is; `sa log export` writes its trials as a table)",
             src,
         )
+    if detect_format(Path(src)) == "harmonic":
+        raise LogFormatError(
+            "a HARMONIC run cannot be converted: its CSVs carry no message types to serialize "
+            "(every sa command reads the run folder as it is; `sa log export` writes its trial as a table)",
+            src,
+        )
     dst = Path(dst)
     check_writable(dst, force)
     dst.parent.mkdir(parents=True, exist_ok=True)
