@@ -435,3 +435,12 @@ def test_cli_info_prints_columns_types_and_clocks(session: Path, capsys: pytest.
     assert "(placeholders dropped: header, stamp, nested)" in out
     assert "/cmd/twist (_slash_cmd_slash_twist.csv): linear.x float64" in out and "names str[]" in out
     assert "rosbagTimestamp since the bag's start" in out and "bag start ≈ 2020-02-28 01:59:07.052 UTC" in out
+
+
+def test_cli_info_on_an_empty_folder_names_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "nothing").mkdir()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["log", "info", str(tmp_path / "nothing")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "nothing: directory holds no recording" in err and err.count("\n") == 1

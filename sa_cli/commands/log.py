@@ -72,6 +72,12 @@ def info_cmd(
 
     set_verbosity(quiet, verbose)
     results, failures = [], []
+    for given in logs:  # a directory with nothing readable in it is named, not silently skipped
+        if given.is_dir() and not expand_paths([given]):
+            failures.append({
+                "path": str(given),
+                "error": "directory holds no recording (no .mcap, .bag, ROS2 bag directory or bag2csv _<topic>.csv)",
+            })
     for path in expand_paths(logs):
         try:
             results.append(recording_info(path, None if topic_map == "auto" else topic_map, cache, not no_cache))
