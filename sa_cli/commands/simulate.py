@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -115,6 +116,9 @@ def trial(
     set_verbosity(quiet, verbose)
     if fmt not in ("mcap", "rosbag1", "rosbag2"):
         raise ConfigError(f"unknown format {fmt!r} (use mcap, rosbag1 or rosbag2)")
+    for option, value in (("--beta", beta), ("--noise-deg", noise_deg)):
+        if value is not None and not math.isfinite(value):
+            raise ConfigError(f"{option} must be a finite number, got {value}")
     traits = {"noise_deg": noise_deg} if noise_deg is not None else None
     tr, subject = simulate_single_trial(design=design, task=task, goal=goal, change_to=change_to,
                                         interface=interface, group=group, assistance=assistance, beta=beta,

@@ -278,8 +278,12 @@ def descriptor_record(
 
     if descriptor not in ("rsd", "grsd", "pc", "gpcsd"):
         raise ConfigError(f"--descriptor must be rsd, grsd, pc or gpcsd, got {descriptor!r}")
-    if not radius > 0:
-        raise ConfigError("--radius must be > 0")
+    if not 0 < radius < float("inf"):
+        raise ConfigError(f"--radius must be a finite number > 0, got {radius}")
+    if normal_radius is not None and not 0 < normal_radius < float("inf"):
+        raise ConfigError(f"--normal-radius must be a finite number > 0, got {normal_radius}")
+    if not 0 < plane_radius < float("inf"):
+        raise ConfigError(f"--plane-radius must be a finite number > 0, got {plane_radius}")
     cloud = load_cloud(spec)
     xyz = cloud.xyz
     if normal_k is not None:

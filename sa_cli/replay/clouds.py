@@ -604,6 +604,8 @@ def read_cloud_message(
         raise CloudError("reading clouds from recordings needs sa_cli.replay.read_messages", path) from None
     if index is not None and time is not None:
         raise CloudError("give --index or --time, not both", path)
+    if time is not None and not np.isfinite(time):
+        raise CloudError(f"--time must be a finite number of seconds, got {time}", path)
     want = 0 if index is None and time is None else index
     best: tuple[float, Any, int] | None = None
     first_ns: int | None = None

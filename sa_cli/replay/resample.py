@@ -36,7 +36,7 @@ class ReplayConfig:
         """Raises ConfigError for a negative rate/timeout or an unknown time source."""
         if not np.isfinite(self.rate) or self.rate < 0:
             raise ConfigError(f"replay.rate must be >= 0 Hz, got {self.rate}")
-        if not self.command_timeout > 0:
+        if not 0 < self.command_timeout < float("inf"):
             raise ConfigError(f"replay.command_timeout must be > 0 s, got {self.command_timeout}")
         if self.snap_ns < 0:
             raise ConfigError("replay.snap_ns must be >= 0")
