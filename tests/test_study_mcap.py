@@ -19,8 +19,6 @@ from sa_cli.cli import main
 from sa_cli.replay.examples import example_trial
 from sa_cli.replay.writer import write_trials
 
-pg = pytest.importorskip("pingouin")
-
 GROUPS = {"g1": ["s1", "s2", "s3", "s4"], "g2": ["s5", "s6", "s7", "s8"]}
 LEVELS = ["teleop", "blend", "auto"]
 DT = 0.1
@@ -114,6 +112,7 @@ def test_trial_table_of_an_mcap_study(study: tuple[Path, dict]) -> None:
 
 def test_mixed_anova_equals_pingouin_and_the_run_directory(study: tuple[Path, dict], tmp_path: Path,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    pg = pytest.importorskip("pingouin")
     root, _ = study
     out = tmp_path / "run"
     with pytest.raises(SystemExit) as ex:

@@ -9,6 +9,7 @@ trial when start ≤ log time ≤ end.
 
 from __future__ import annotations
 
+import json
 import operator
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
@@ -88,7 +89,17 @@ def _config_value(config: Mapping[str, Any] | None, key: str, metric: str, trial
     if key not in config:
         raise MetricError(f"metric {metric!r} needs configuration field {key!r}, which the configuration "
                           f"table does not have (fields: {', '.join(sorted(config))})")
-    return np.asarray(config[key], dtype=float).ravel()
+    value = config[key]
+    if isinstance(value, str):  # a CSV cell: a number or list text "[7.5, 15.0]"
+        try:
+            value = json.loads(value)
+        except ValueError:
+            pass
+    try:
+        return np.asarray(value, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise MetricError(f"metric {metric!r}: configuration field {key!r} of trial id {trial_id!r} is not a number "
+                          f"or a list of numbers ({value!r})") from None
 
 
 def evaluate(metrics: Mapping[str, Metric], topics: Mapping[str, TopicLike], windows: Sequence[Window],
