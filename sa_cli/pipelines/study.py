@@ -592,7 +592,7 @@ def _report_html(run: StudyRun, sections: list[str], q_sections: list[str], prob
     study = run.data.study
     d = study.design
     res = run.results
-    per_level = run.data.trials.groupby(d.within[0], observed=True).size()
+    per_level = res.cells.groupby(d.within[0], observed=True)["n_trials"].sum()
     head = [f"<h1>Results — {e(study.info.title or study.info.name)}</h1>"]
     if study.info.citation:
         head.append(f"<p class='note'>{e(study.info.citation)}</p>")

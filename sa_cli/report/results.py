@@ -49,6 +49,12 @@ def fmt_p(p: Any, name: str = "p") -> str:
     return f"{name} = {p:.3f}".replace("0.", ".", 1)
 
 
+def p_value(p: Any) -> str:
+    """A p-value alone, as a table cell: ``.047``, ``< .001``, ``> .999``, ``n/a``."""
+    text = fmt_p(p)
+    return text.split(" = ", 1)[1] if " = " in text else text[2:]
+
+
 def fmt_unit(v: Any, digits: int = 2) -> str:
     """A statistic bounded by 1 without its leading zero: ``.46``, ``-.31``, ``1.00``."""
     if not _finite(v):
@@ -267,13 +273,12 @@ def posthoc_table(post: pd.DataFrame | None, wil: pd.DataFrame | None) -> pd.Dat
             p = post.iloc[i]
             row.update({"M diff": fmt_num(p["diff"]), "95% CI": f"[{fmt_num(p['ci95_low'])}, "
                         f"{fmt_num(p['ci95_high'])}]", "t": fmt_num(p["t"]), "df": _df(p["df"]),
-                        "p": fmt_p(p["p_unc"]).split(" ", 1)[1], f"p ({p['p_adjust']})":
-                        fmt_p(p["p_corr"]).split(" ", 1)[1], "d_z": fmt_num(p["cohen_dz"]),
-                        "g": fmt_num(p["hedges_g"])})
+                        "p": p_value(p["p_unc"]), f"p ({p['p_adjust']})": p_value(p["p_corr"]),
+                        "d_z": fmt_num(p["cohen_dz"]), "g": fmt_num(p["hedges_g"])})
         if wil is not None:
             w = wil.iloc[i]
-            row.update({"W": fmt_num(w["W"], 1), "p (W)": fmt_p(w["p_unc"]).split(" ", 1)[1],
-                        f"p (W, {w['p_adjust']})": fmt_p(w["p_corr"]).split(" ", 1)[1],
+            row.update({"W": fmt_num(w["W"], 1), "p (W)": p_value(w["p_unc"]),
+                        f"p (W, {w['p_adjust']})": p_value(w["p_corr"]),
                         "r_rb": fmt_unit(w["rbc"])})
         notes = [str(x["note"]) for x in ((post.iloc[i] if post is not None else None),
                                           (wil.iloc[i] if wil is not None else None)) if x is not None and x["note"]]
