@@ -126,6 +126,14 @@ def test_jerk_index_of_slow_polynomial_matches_analytic() -> None:
     assert measured == pytest.approx(analytic, rel=1e-3)
     # without the low-pass the same finite differences are exact for a cubic
     assert np.allclose(np.diff(s, n=3) * rate**3, 6 * a3)
+    # the printed |Σ ẍ| (jerk_derivative = 2): s'' = 6·a3·t, summed over the N−2 second differences (the
+    # k-th at t = (k + 1)/rate) less the trimmed ends: 6·a3·Σ t_k
+    cfg2 = bmi.BmiConfig(jerk_derivative=2)
+    t_mid = (np.arange(len(t) - 2) + 1) / rate
+    analytic2 = 6 * a3 * t_mid[trim:len(t_mid) - trim].sum()
+    assert bmi.jerk_index(x, rate, cfg2) == pytest.approx(analytic2, rel=1e-3)
+    with pytest.raises(ConfigError):
+        bmi.BmiConfig(jerk_derivative=1).validate()
 
 
 def test_config_validation() -> None:

@@ -42,6 +42,8 @@ class BmiConfig:
         max_joint_speed: cap on the nominal joint speed (rad/s), as the arm's velocity limit.
         advance_distance: a waypoint is passed when ‖δ‖ falls below this (rad).
         jerk_cutoff_hz / jerk_order: the zero-phase Butterworth low-pass applied before the jerk index.
+        jerk_derivative: the derivative summed by the jerk index: 3 (default: jerk, as the index is
+            named) or 2 (the printed J = |Σ ẍ|, an acceleration sum); docs/bmi.md gives the reading.
         jerk_trim_s: time dropped at each end before summing the jerk: `filtfilt`'s edge padding
             distorts the filtered signal's derivatives there, and Σ s''' telescopes to the end-point
             accelerations, so untrimmed edges would dominate J (choice; 0.5 s ≫ the 5 Hz transient).
@@ -59,6 +61,7 @@ class BmiConfig:
     advance_distance: float = 0.02
     jerk_cutoff_hz: float = 5.0
     jerk_order: int = 2
+    jerk_derivative: int = 3
     jerk_trim_s: float = 0.5
     success_radius_m: float = 0.05
 
@@ -76,6 +79,8 @@ class BmiConfig:
             raise ConfigError("bmi.refractory_s and bmi.jerk_trim_s must be >= 0")
         if self.jerk_order < 1:
             raise ConfigError("bmi.jerk_order must be >= 1")
+        if self.jerk_derivative not in (2, 3):
+            raise ConfigError("bmi.jerk_derivative must be 2 (the printed |Σ ẍ|) or 3 (jerk)")
 
 
 @dataclass(frozen=True)
@@ -407,7 +412,8 @@ def jerk_index(position: np.ndarray, rate_hz: float, cfg: BmiConfig | None = Non
     """Jerk index J = |Σ_k s'''(k)| of the end-effector position norm s = ‖x‖ (§7 analysis).
 
     s is low-passed first (2nd-order Butterworth at 5 Hz, zero-phase), then differentiated three times
-    by finite differences (m/s³ per sample); J sums the samples as the source writes it (no Δt factor),
+    (`jerk_derivative` = 3; 2 gives the printed |Σ ẍ|, docs/bmi.md) by finite differences (m/s³ per
+    sample); J sums the samples as the source writes it (no Δt factor),
     leaving out `jerk_trim_s` at each end where the filter's edge padding distorts the derivatives.
 
     Args:
@@ -421,7 +427,7 @@ def jerk_index(position: np.ndarray, rate_hz: float, cfg: BmiConfig | None = Non
     cfg = cfg or BmiConfig()
     s = np.linalg.norm(np.asarray(position, float), axis=1)
     filtered = lowpass(s, rate_hz, cfg.jerk_cutoff_hz, cfg.jerk_order)
-    third = np.diff(filtered, n=3) * rate_hz**3
+    third = np.diff(filtered, n=cfg.jerk_derivative) * rate_hz**cfg.jerk_derivative
     trim = int(round(cfg.jerk_trim_s * rate_hz))
     if third.shape[0] <= 2 * trim:
         raise SchemaError(f"trajectory of {s.shape[0]} samples is too short for the jerk index")

@@ -106,6 +106,9 @@ def simulate_bmi(
     trials_per_bowl: Annotated[int, typer.Option("--trials-per-bowl", min=1, help="Trials per bowl.")] = 8,
     seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
     fmt: Annotated[str, typer.Option("--format", help="mcap, rosbag1 or rosbag2.")] = "mcap",
+    switch_timing: Annotated[str, typer.Option(
+        "--switch-timing", help="pilot: practised participants calibrated to the pilot study (~100 % success); "
+                                "late: participants who react only over the bowl (some pours overshoot).")] = "pilot",
     workers: WorkersOpt = 1,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
@@ -118,6 +121,8 @@ def simulate_bmi(
     really happened).
 
     Example:  sa simulate bmi bmi-study --participants 6 --seed 1
+
+    Example:  sa simulate bmi bmi-late --participants 6 --seed 1 --switch-timing late
     """
     from sa_cli.errors import ConfigError
     from sa_cli.pipelines.bmi import simulate_bmi_study
@@ -129,7 +134,7 @@ def simulate_bmi(
     with bar:
         summary = simulate_bmi_study(
             out, seed=seed, participants=participants, trials_per_bowl=trials_per_bowl, fmt=fmt,
-            workers=workers, force=force, on_progress=advance,
+            workers=workers, force=force, on_progress=advance, switch_timing=switch_timing,
         )
     if json_out:
         print_json(summary)

@@ -40,12 +40,16 @@ def simulate_bmi_study(
     force: bool = False,
     cfg: bmi.BmiConfig | None = None,
     on_progress: Callable[[int], None] | None = None,
+    switch_timing: str | None = None,
 ) -> dict[str, Any]:
     """Simulate the BMI study and write one recording per trial plus the ground truth.
 
     Writes `OUT/logs/<subject>_calibration.mcap` and `OUT/logs/<subject>_pour_NN.mcap`,
     `OUT/subjects.csv` (true traits), `OUT/trials_truth.csv` (where each switch really happened),
     `OUT/design.json` and `OUT/manifest.json`. Deterministic for a seed, whatever `workers`.
+
+    `switch_timing` ("pilot", the default, or "late") selects how the participants time the switch
+    (`sa_cli.sim.bmi.SWITCH_TIMINGS`, docs/bmi.md).
 
     Returns:
         A summary: participants, trials, and the share of trials switched over the target bowl.
@@ -59,6 +63,9 @@ def simulate_bmi_study(
         design = sim_bmi.BmiStudyDesign(**{**asdict(design), "n_participants": participants})
     if trials_per_bowl is not None:
         design = sim_bmi.BmiStudyDesign(**{**asdict(design), "trials_per_bowl": trials_per_bowl})
+    if switch_timing is not None:
+        design = sim_bmi.BmiStudyDesign(**{**asdict(design), "switch_timing": switch_timing})
+    design.validate()
     cfg = cfg or bmi.BmiConfig()
     layout = sim_bmi.BmiTaskLayout()
     people = sim_bmi.draw_participants(design, seed)
@@ -195,21 +202,27 @@ def participant_table(trials: pd.DataFrame) -> pd.DataFrame:
 
 
 def group_comparison(participants: pd.DataFrame) -> pd.DataFrame:
-    """Welch t-tests between groups on the participant means (when two groups have ≥ 2 participants)."""
+    """Welch t-tests between groups on the participant means (when two groups have ≥ 2 participants).
+
+    A variable that is constant within both groups (e.g. every participant succeeded on every trial) has
+    no t statistic: t and p are NaN and ``test`` says "no variance" instead of running the test.
+    """
     rows = []
     groups = sorted(participants["group"].unique())
     if len(groups) == 2:
         a = participants[participants["group"] == groups[0]]
         b = participants[participants["group"] == groups[1]]
         for dv in ("jerk_mean", "completion_time_mean_s", "success_rate"):
+            t, p, test = float("nan"), float("nan"), "Welch t-test"
             if len(a) >= 2 and len(b) >= 2:
-                res = stats.ttest_ind(a[dv], b[dv], equal_var=False)
-                t, p = float(res.statistic), float(res.pvalue)
-            else:
-                t, p = float("nan"), float("nan")
+                if np.ptp(a[dv]) == 0 and np.ptp(b[dv]) == 0:
+                    test = "no variance"
+                else:
+                    res = stats.ttest_ind(a[dv], b[dv], equal_var=False)
+                    t, p = float(res.statistic), float(res.pvalue)
             rows.append({
                 "dv": dv, "a": groups[0], "b": groups[1], "mean_a": float(a[dv].mean()),
-                "mean_b": float(b[dv].mean()), "t": t, "p": p, "test": "Welch t-test",
+                "mean_b": float(b[dv].mean()), "t": t, "p": p, "test": test,
             })
     return pd.DataFrame(rows, columns=["dv", "a", "b", "mean_a", "mean_b", "t", "p", "test"])
 

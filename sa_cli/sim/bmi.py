@@ -21,6 +21,7 @@ import numpy as np
 from scipy import linalg, signal
 
 from sa_cli.algorithms import bmi
+from sa_cli.errors import ConfigError
 from sa_cli.replay.trial import Trial, TrialEvent, TrialInfo
 
 BOWL_NAMES = ("bowl_left", "bowl_centre", "bowl_right")
@@ -62,9 +63,11 @@ class BmiParticipant:
     body_noise: float  # rad, IMU noise
     speed_preference: float  # U the participant holds during motion
     speed_wobble: float  # sd of U fluctuations
-    reaction_s: float  # mean delay from "over the bowl" to the switch movement
+    reaction_s: float  # mean delay from the cue to the switch movement
     timing_sd_s: float  # per-trial sd of the switch timing
-    anticipation_s: float  # how early the participant starts to react
+    # "pilot": how far ahead (s) of the cup's arrival over the bowl the participant reacts (its learned
+    # lead); "late": subtracted from the reaction delay counted from the cup's arrival (not below 0)
+    anticipation_s: float
     seed: int
 
     def basis(self) -> np.ndarray:
@@ -87,25 +90,68 @@ class BmiStudyDesign:
     calibration_s: float = 20.0
     max_trial_s: float = 60.0
     end_user_share: float = 0.5
+    switch_timing: str = "pilot"  # "pilot" (calibrated to the pilot study's 100 % success) or "late"
+
+    def validate(self) -> None:
+        """Raises: ConfigError for an unknown `switch_timing`."""
+        if self.switch_timing not in SWITCH_TIMINGS:
+            raise ConfigError(f"switch timing must be one of {', '.join(SWITCH_TIMINGS)}, not {self.switch_timing!r}")
+
+
+SWITCH_TIMINGS = ("pilot", "late")
+"""How simulated participants time the switch (docs/bmi.md, "Switch timing"):
+
+* ``pilot`` (default): practised participants who anticipate the cup's arrival over the target bowl by
+  their own latency (reaction plus the rise of the switch movement to the 2σ threshold), with a small
+  per-participant bias and a per-trial timing sd of 0.04–0.10 s (end users ×1.5) — calibrated so that
+  the simulated study, like the pilot study, succeeds on (close to) every trial;
+* ``late``: participants who react only once the cup is over the bowl, with a per-trial sd of
+  0.25–0.5 s (end users ×1.5); a share of their pours overshoot (the model before calibration).
+"""
+
+PULSE_S = 0.4
+"""Duration of the switch movement (a half sine of z₂)."""
+PULSE_PEAK_SIGMAS = 3.5
+"""Peak of the switch movement in calibration σ of component 2."""
+PULSE_RISE_S = PULSE_S * float(np.arcsin(2.0 / PULSE_PEAK_SIGMAS)) / np.pi
+"""Time from the start of the switch movement until it crosses the 2σ threshold (0.077 s)."""
 
 
 def draw_participants(design: BmiStudyDesign, seed: int) -> list[BmiParticipant]:
-    """Draw participants' traits (end users: noisier body signals, slower and more variable reactions)."""
+    """Draw participants' traits (end users: noisier body signals, slower and more variable reactions).
+
+    The random draws are the same for both switch timings (the same seed gives the same participants);
+    ``pilot`` maps the timing draws onto the calibrated ranges (see `SWITCH_TIMINGS`).
+    """
+    design.validate()
     root = np.random.SeedSequence(seed)
     out = []
     n_end = int(round(design.n_participants * design.end_user_share))
     for i, child in enumerate(root.spawn(design.n_participants)):
         rng = np.random.default_rng(child)
         end_user = i >= design.n_participants - n_end
+        body_noise = float(rng.uniform(0.02, 0.04) * (1.5 if end_user else 1.0))
+        speed_preference = float(rng.uniform(0.55, 0.85))
+        speed_wobble = float(rng.uniform(0.03, 0.08) * (1.5 if end_user else 1.0))
+        reaction = float(rng.uniform(0.25, 0.45) * (1.3 if end_user else 1.0))
+        unit_sd = (float(rng.uniform(0.25, 0.5)) - 0.25) / 0.25  # one U(0, 1) draw each, as before
+        unit_ant = (float(rng.uniform(0.2, 0.4)) - 0.2) / 0.2
+        slower = 1.5 if end_user else 1.0
+        if design.switch_timing == "pilot":
+            timing_sd = (0.04 + 0.06 * unit_sd) * slower
+            anticipation = reaction + PULSE_RISE_S + 0.05 * (2 * unit_ant - 1)  # learned lead, bias ±0.05 s
+        else:
+            timing_sd = (0.25 + 0.25 * unit_sd) * slower
+            anticipation = 0.2 + 0.2 * unit_ant
         out.append(BmiParticipant(
             subject=f"B{i + 1:02d}",
             group="end_user" if end_user else "uninjured",
-            body_noise=float(rng.uniform(0.02, 0.04) * (1.5 if end_user else 1.0)),
-            speed_preference=float(rng.uniform(0.55, 0.85)),
-            speed_wobble=float(rng.uniform(0.03, 0.08) * (1.5 if end_user else 1.0)),
-            reaction_s=float(rng.uniform(0.25, 0.45) * (1.3 if end_user else 1.0)),
-            timing_sd_s=float(rng.uniform(0.25, 0.5) * (1.5 if end_user else 1.0)),
-            anticipation_s=float(rng.uniform(0.2, 0.4)),
+            body_noise=body_noise,
+            speed_preference=speed_preference,
+            speed_wobble=speed_wobble,
+            reaction_s=reaction,
+            timing_sd_s=timing_sd,
+            anticipation_s=anticipation,
             seed=int(child.generate_state(1)[0]),
         ))
     return out
@@ -200,8 +246,13 @@ def simulate_trial(
     unmix = np.linalg.inv(cal.components @ basis)
     bowl_y = layout.bowls_y[target_bowl]
     timing_error = float(rng.normal(0.0, participant.timing_sd_s))
-    delay = participant.reaction_s - participant.anticipation_s + timing_error
-    pulse_steps = int(0.4 * rate)
+    pilot = design.switch_timing == "pilot"
+    if pilot:  # react `anticipation_s` ahead of the predicted arrival, after the reaction delay
+        lead, delay = participant.anticipation_s, participant.reaction_s + timing_error
+    else:  # react to the arrival itself
+        lead, delay = 0.0, participant.reaction_s - participant.anticipation_s + timing_error
+    speed_window = max(1, int(round(0.2 * rate)))  # the cup's speed as the participant sees it (0.2 s)
+    pulse_steps = int(PULSE_S * rate)
     wobble = _smooth_noise(rng, n_max, rate, 0.5, 1)[:, 0] * participant.speed_wobble
     body = np.empty((n_max, 8))
     q_traj = np.empty((n_max, arm.dof))
@@ -222,13 +273,14 @@ def simulate_trial(
         q_traj[k], x_traj[k], quat_traj[k], seg_of[k] = run.q, x, quat, run.segment
         # The participant holds the speed movement and, once the cup reaches the target bowl (less the
         # anticipation, plus the reaction delay and this trial's timing error), makes the switch movement.
-        if run.segment == 2 and trigger_at is None and run.waypoint >= 2 and x[1] >= bowl_y:
+        v_y = (x[1] - x_traj[k - speed_window, 1]) * rate / speed_window if pilot and k >= speed_window else 0.0
+        if run.segment == 2 and trigger_at is None and run.waypoint >= 2 and x[1] + max(v_y, 0.0) * lead >= bowl_y:
             trigger_at = k + max(0, int(round(delay * rate)))
         if trigger_at is not None and pulse_start is None and k >= trigger_at:
             pulse_start = k
         z2 = 0.0
         if pulse_start is not None and pulse_start <= k < pulse_start + pulse_steps:
-            z2 = 3.5 * cal.switch_sigma * np.sin(np.pi * (k - pulse_start) / pulse_steps)
+            z2 = PULSE_PEAK_SIGMAS * cal.switch_sigma * np.sin(np.pi * (k - pulse_start) / pulse_steps)
         u_intent = float(np.clip(participant.speed_preference + wobble[k], 0.05, 1.0))
         h = rest + basis @ _latent_for(cal, unmix, u_intent, z2) + participant.body_noise * rng.normal(size=8)
         body[k] = h
