@@ -23,7 +23,7 @@ app = typer.Typer(
     help=(
         "Shared-autonomy user studies without ROS: read recordings, replay intent inference, fit β, "
         "compute statistics, draw figures, re-run perception and robot runs.\n\n"
-        "Example:  sa demo ./sa-demo    (simulate a study and analyse it end to end)"
+        "Example:  sa demo ./sa-demo --seed 0 --force    (simulate a study and analyse it end to end)"
     ),
     no_args_is_help=True,
     pretty_exceptions_enable=False,

@@ -25,7 +25,9 @@ from sa_cli.commands._common import (
 )
 
 app = typer.Typer(
-    no_args_is_help=True, help="Intent inference over recorded trials.\n\nExample:  sa infer replay logs/ --out run"
+    no_args_is_help=True,
+    help="Intent inference over recorded trials.\n\n"
+    "Example:  sa infer replay study/logs --methods rbii1,rbii2 --betas betas.csv --out run",
 )
 
 

@@ -32,7 +32,8 @@ from sa_cli.commands._common import (
 
 app = typer.Typer(
     no_args_is_help=True,
-    help="Study recordings: inspect, convert, export.\n\nExample:  sa log info study/logs/S01_T1.mcap",
+    help="Study recordings: inspect, convert, export.\n\n"
+    "Example:  sa log info study/logs/S01_task2_teleop_box.mcap --json",
 )
 
 CacheOpt = Annotated[Path | None, typer.Option("--cache", help="Decode cache directory (default ~/.cache/sa).")]
@@ -64,7 +65,7 @@ def info_cmd(
 ) -> None:
     """Topics, types, counts (read vs declared), rates, duration, trials, schema version and problems.
 
-    Example:  sa log info study/logs/S01_joystick3_T1.mcap --json
+    Example:  sa log info study/logs/S01_task2_teleop_box.mcap --json
     """
     from sa_cli.errors import SaError
     from sa_cli.replay import expand_paths
@@ -191,7 +192,7 @@ def convert_cmd(
 ) -> None:
     """Convert a recording between MCAP, ROS1 bag and ROS2 bag (every decodable topic is kept).
 
-    Example:  sa log convert S1_T3_T2.bag S1_T3_T2.mcap --to mcap
+    Example:  sa log convert trial.bag trial.mcap --to mcap
     """
     from sa_cli.replay.logtools import convert
 
@@ -232,7 +233,9 @@ def export_cmd(
 
     Bad recordings are listed and skipped; the good ones are written (exit 0, or 2 with --strict).
 
-    Example:  sa log export kd_data/ --map kinova --out kd.parquet
+    Example:  sa log export study/logs --out steps.parquet
+
+    Foreign recordings: sa log export kd_data/ --map kinova --out kd.parquet (the map is detected by default).
     """
     from sa_cli.replay import expand_paths
     from sa_cli.replay.logtools import export

@@ -71,7 +71,7 @@ def segment(
 ) -> None:
     """Dominant supporting plane and object clusters of table-top clouds (indices in file order).
 
-    Example:  sa perceive segment table.pcd --json
+    Example:  sa perceive segment objects/objects_0000.npz --json
     """
     from sa_cli.algorithms.perception.segment import SegmentConfig
     from sa_cli.config import build_config

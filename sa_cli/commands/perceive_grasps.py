@@ -67,7 +67,7 @@ def grasps(
     Output format `sa-grasps/1` (docs/grasping.md): per object its primitive, fitted parameters and grasps
     (4x4 pose, approach, width_m, kind), readable by `sa robot grasp`.
 
-    Example: sa perceive grasps scenes/objects_0000.npz --out grasps.json
+    Example: sa perceive grasps objects/objects_0000.npz --out grasps.json
 
     Example: sa perceive grasps "trial.mcap#/camera/points@0" --base-frame j2s7s300_link_base -o g.json
     """

@@ -23,7 +23,8 @@ from sa_cli.errors import StatsError
 
 app = typer.Typer(
     no_args_is_help=True,
-    help="Metrics tables and statistics of a run directory.\n\nExample:  sa stats summarize runs/study1",
+    help="Metrics tables and statistics of a run directory.\n\n"
+    "Example:  sa stats summarize run --betas betas.csv --likert study/likert.csv",
 )
 
 
@@ -49,7 +50,7 @@ def summarize(
 ) -> None:
     """Write metrics tables to RUN/metrics/ and per-scenario statistics to RUN/stats/.
 
-    Example:  sa stats summarize runs/study1 --betas betas.csv --likert sim/likert.csv
+    Example:  sa stats summarize run --betas betas.csv --likert study/likert.csv
     """
     from sa_cli.pipelines.summarize import summarize_run
 
@@ -96,7 +97,7 @@ def anova(
     With two within factors --posthoc also tests the interaction's simple effects: at each level of one
     factor, every pair of levels of the other (pingouin's "A * B" rows), corrected over that family.
 
-    Example:  sa stats anova run/metrics/subject_means.csv --dv pct_correct_confident --within method
+    Example:  sa stats anova run/metrics/subject_means.csv --dv pct_correct_confident --within method --subject subject
     --subject subject --by group,interface,change_of_intent --posthoc bonferroni
     """
     from sa_cli.outputs import write_table
