@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 from typing import Any
 
 import pytest
@@ -35,6 +36,22 @@ def test_help_shows_an_example(path: tuple[str, ...]) -> None:
     result = CliRunner().invoke(app, [*path, "--help"], terminal_width=200)
     assert result.exit_code == 0, result.output
     assert "Example" in result.output, f"sa {' '.join(path)} --help has no example"
+
+
+@pytest.mark.parametrize("path", ALL, ids=[" ".join(p) for p in ALL])
+def test_every_example_parses(path: tuple[str, ...]) -> None:
+    """Each "Example:" line names its own command and passes its option parsing (required options given,
+    values of the right type); tests/test_tour.py runs them."""
+    command: Any = typer.main.get_command(app)
+    for name in path:
+        command = command.commands[name]
+    examples = [line.split("Example:", 1)[1].strip().split("   ", 1)[0]
+                for line in (command.help or "").splitlines() if "Example:" in line]
+    assert examples, path
+    for text in examples:
+        words = shlex.split(text)
+        assert words[: len(path) + 1] == ["sa", *path], text
+        command.make_context(" ".join(path), words[len(path) + 1:])  # raises click.UsageError when wrong
 
 
 def test_root_help_and_unknown_command() -> None:
