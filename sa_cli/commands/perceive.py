@@ -187,13 +187,16 @@ def docking(
         write_results(records, out, config=cfg, force=force)
         info(f"wrote {out}")
     if png is not None:
+        def used(rec: dict) -> DockingConfig:  # the pose each cloud was docked with (stored, /tf or its floor)
+            return replace(cfg, camera_height=float(rec["camera_height"]), up_axis=tuple(rec["up_axis"]))
+
         if len(raw) == 1 and png.suffix == ".png":
-            plot_top_view(raw[0][0], raw[0][1], cfg, png, force=force)
+            plot_top_view(raw[0][0], raw[0][1], used(records[0]), png, force=force)
         else:
             if png.suffix == ".png":
                 raise ConfigError("with several clouds --png must be a directory", png)
             for (cloud, res), rec in zip(raw, records, strict=True):
-                plot_top_view(cloud, res, cfg, png / f"{rec['cloud']}.png", force=force)
+                plot_top_view(cloud, res, used(rec), png / f"{rec['cloud']}.png", force=force)
         info(f"wrote {png}")
     if json_out:
         print_records(records, failures)
