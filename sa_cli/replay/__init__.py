@@ -1,7 +1,8 @@
 """Reading, writing and resampling recordings into canonical `Trial` objects (DESIGN §2).
 
 Public API (used by every other stage):
-    load_trials(path, *, topic_map="sa", rate=10.0, cache_dir=None, use_cache=True) -> list[Trial]
+    load_trials(path, *, topic_map="auto", rate=10.0, cache_dir=None, use_cache=True) -> list[Trial]
+        (topic_map "auto": the built-in map that fits the recording's topics, `resolve_map`)
     load_many(paths, **same) -> (trials, failures)
     expand_paths(paths) -> list[Path]
     write_trials(path, trials, *, fmt="mcap"|"rosbag1"|"rosbag2", storage="mcap"|"sqlite3", force=False)
