@@ -199,7 +199,7 @@ def analyze(
     st = _load(study, root)
     run = _read(st, workers, executor, scheduler, analyze=True)
     data, results, quest = run.data, run.results, run.questionnaire
-    write_run(run, out, force, ("png", "svg") if svg else ("png",))
+    write_run(run, out, force, ("png", "svg") if svg else ("png",), _executor(workers, executor, scheduler))
     problems = list(data.problems) + (list(quest["problems"]) if quest else [])
     for path, msg in problems:
         warn(f"{path}: {msg}")

@@ -470,12 +470,21 @@ def _stats_dict(results: Any) -> dict[str, Any]:
     return out
 
 
-def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tuple[str, ...] = ("png",)) -> Path:
+def _html_part(part: str | list) -> str:
+    from sa_cli.report import results as R
+
+    return part if isinstance(part, str) else "".join(R._img(j.png, j.caption) for j in part)
+
+
+def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tuple[str, ...] = ("png",),
+              ex: ExecutorConfig | None = None) -> Path:
     """Write the run directory of `sa study analyze` (built in a hidden sibling, renamed into place).
 
     Layout (docs/studies.md): ``trials.csv``/``.parquet``, ``cells.csv``, ``stats.json``, ``stats/*.csv``,
     ``figures/*.png`` (and ``.svg`` when in ``formats``), ``questionnaire/*``, ``problems.csv``, ``report.html``,
     ``manifest.json``.
+
+    The figures are drawn by ``ex`` (worker processes; default this process).
 
     Raises:
         OutputExistsError: ``out`` exists and not ``force``.
@@ -511,11 +520,12 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tupl
         quest_json: dict[str, Any] | None = None
         fig_dir = tmp / "figures"
         units = {n: m.unit for n, m in study.metrics.items()}
-        figs = R.draw_figures(res, units, levels, fig_dir, "metrics", formats)
-        sections = [R.metric_section(m, first, [], units[name], study.metrics[name].description, design.aggregate,
-                                     study.tests.posthoc) for name, m in res.metrics.items()]
-        sections.append("".join(R._img(p, c) for p, c in figs))
-        q_sections: list[str] = []
+        jobs = R.figure_jobs(res, units, levels, fig_dir, "metrics", formats)
+        sections: list[Any] = [R.metric_section(m, first, [], units[name], study.metrics[name].description,
+                                                design.aggregate, study.tests.posthoc)
+                               for name, m in res.metrics.items()]
+        sections.append(jobs)
+        q_sections: list[Any] = []
         if run.questionnaire is not None:
             q = run.questionnaire
             qdir = tmp / "questionnaire"
@@ -546,12 +556,10 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tupl
                         q_sections.append(R.metric_section(m, first, [], "0–100", "NASA-TLX " + (
                             "weighted by the 15 pairwise comparisons" if name == "tlx_weighted" else
                             "raw (mean of the six ratings)"), "mean", study.tests.posthoc))
-                    figs = R.draw_figures(qres, {n: "0–100" for n in qres.metrics}, levels, fig_dir, "tlx", formats)
-                    q_sections.append("".join(R._img(p, c) for p, c in figs))
+                    q_sections.append(R.figure_jobs(qres, {n: "0–100" for n in qres.metrics}, levels, fig_dir,
+                                                    "tlx", formats))
                 else:
                     items = list(qres.metrics)
-                    fig = R.fig_likert(part["table"], items, first, levels, part["scale"])
-                    paths = R.save_figure(fig, fig_dir, "q_likert", force=True, formats=formats)
                     rows = []
                     for item, m in qres.metrics.items():
                         med = {lv: m.pooled["median"].get(lv) for lv in levels}
@@ -561,7 +569,13 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tupl
                                       f"{len(part['scale'])} ({' < '.join(part['scale'])}); medians over "
                                       "responses; Friedman on the subject means; pairwise Wilcoxon tests in "
                                       "questionnaire/likert_wilcoxon.csv.</p>" + R._tbl(pd.DataFrame(rows)))
-                    q_sections.append(R._img(paths[0], "Likert answers per item and condition (every response)."))
+                    q_sections.append([R.FigureJob("likert", (part["table"], items, first, levels, part["scale"]),
+                                                   fig_dir, "q_likert", "Likert answers per item and condition "
+                                                   "(every response).", tuple(formats))])
+        todo = [j for part in (*sections, *q_sections) if isinstance(part, list) for j in part]
+        map_ordered(R.render, todo, ex)
+        sections = [_html_part(x) for x in sections]
+        q_sections = [_html_part(x) for x in q_sections]
         write_table(problems, tmp / "problems.csv")
         stats = {"trials": res.n_trials, "sessions": run.data.n_sessions, "subjects": res.n_subjects,
                  "aggregate": f"{design.aggregate} of the trials of each subject × "

@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import html
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -215,9 +216,11 @@ def fig_likert(table: pd.DataFrame, items: Sequence[str], factor: str, levels: S
     y = np.arange(len(rows))[::-1]
     shares = np.zeros((len(rows), k))
     labels = []
+    fac = table[factor].astype(str).to_numpy()
     for r, (item, lv) in enumerate(rows):
-        v = table.loc[table[factor].astype(str) == lv, item].dropna().to_numpy(float)
-        counts = np.array([(v == i + 1).sum() for i in range(k)], float)
+        v = table[item].to_numpy(float)[fac == lv]
+        v = v[np.isfinite(v)]
+        counts = np.bincount(np.clip(v.astype(int) - 1, 0, k - 1), minlength=k).astype(float)
         shares[r] = counts / counts.sum() if counts.sum() else counts
         labels.append(f"{item} · {lv} (n = {len(v)})")
     left = np.zeros(len(rows))
@@ -348,22 +351,43 @@ def page(title: str, body: Sequence[str]) -> str:
             f"<style>{CSS}</style></head><body>" + "\n".join(body) + "</body></html>\n")
 
 
-def draw_figures(results: Any, units: Mapping[str, str], levels: Sequence[str], fig_dir: Path,
-                 stem: str, formats: Sequence[str] = ("png",)) -> list[tuple[Path, str]]:
-    """Write the within-subject and learning-effect figures of every metric of a
-    :class:`~sa_cli.study.analysis.StudyResults` (``formats``, PNG first); returns (PNG path, caption) pairs."""
+@dataclass(frozen=True)
+class FigureJob:
+    """One figure to draw (picklable: run by worker processes) and where its files go."""
+
+    kind: str  # "within", "blocks" or "likert"
+    args: tuple
+    fig_dir: Path
+    stem: str
+    caption: str
+    formats: tuple[str, ...] = ("png",)
+
+    @property
+    def png(self) -> Path:
+        return self.fig_dir / f"{self.stem}.png"
+
+
+def render(job: FigureJob) -> list[Path]:
+    """Draw and save one :class:`FigureJob` (PNG first); returns the paths written."""
+    fig = {"within": fig_within, "blocks": fig_blocks, "likert": fig_likert}[job.kind](*job.args)
+    return save_figure(fig, job.fig_dir, job.stem, force=True, formats=job.formats)
+
+
+def figure_jobs(results: Any, units: Mapping[str, str], levels: Sequence[str], fig_dir: Path, stem: str,
+                formats: Sequence[str] = ("png",)) -> list[FigureJob]:
+    """The within-subject and learning-effect figures of every metric of a
+    :class:`~sa_cli.study.analysis.StudyResults` (draw them with :func:`render`)."""
     design = results.design
     first = design.within[0]
     names = list(results.metrics)
-    out = []
-    fig = fig_within(results.cells, [(m, units.get(m, "")) for m in names], first, design.subject, levels)
-    paths = save_figure(fig, fig_dir, f"{stem}_by_{first}", force=True, formats=formats)
-    out.append((paths[0], f"Per {first}: a box of the subject means (n per box below it), each subject's means "
-                          "joined by a line."))
+    fmt = tuple(formats)
+    jobs = [FigureJob("within", (results.cells, [(m, units.get(m, "")) for m in names], first, design.subject,
+                                 list(levels)), fig_dir, f"{stem}_by_{first}",
+                      f"Per {first}: a box of the subject means (n per box below it), each subject's means joined "
+                      "by a line.", fmt)]
     blocks = {m: r.blocks for m, r in results.metrics.items() if r.blocks is not None}
     if blocks and design.block:
-        fig = fig_blocks(blocks, units, design.block, first, levels)
-        paths = save_figure(fig, fig_dir, f"{stem}_by_{design.block}", force=True, formats=formats)
-        out.append((paths[0], f"Learning effect: mean ± 95% CI over subjects per {design.block} and {first} "
-                              "(n subjects per point in the legend)."))
-    return out
+        jobs.append(FigureJob("blocks", (blocks, dict(units), design.block, first, list(levels)), fig_dir,
+                              f"{stem}_by_{design.block}", f"Learning effect: mean ± 95% CI over subjects per "
+                              f"{design.block} and {first} (n subjects per point in the legend).", fmt))
+    return jobs
