@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+import warnings
 from typing import Annotated
 
 import typer
@@ -84,8 +85,23 @@ def _register() -> None:
 _register()
 
 
+def _sa_warning_line(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                     file: object = None, line: str | None = None) -> None:
+    """`sa`'s own warnings (StatsWarning, UnknownTypeWarning, ...) as one `warning:` line, not Python's format."""
+    if category.__module__.startswith("sa_cli."):
+        from sa_cli.commands._common import warn
+
+        warn(message)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)  # type: ignore[arg-type]
+
+
+_default_showwarning = warnings.showwarning
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the `sa` console script."""
+    warnings.showwarning = _sa_warning_line
     args = _debug_first(sys.argv[1:] if argv is None else list(argv))
     state.debug = bool(args) and args[0] == "--debug"
     try:

@@ -245,3 +245,21 @@ def test_many_subjects_stay_linear_in_memory():
     ss_e = np.sum((y - grand) ** 2) - ss_a - ss_s
     assert out.loc[0, "F"] == pytest.approx((ss_a / 2) / (ss_e / (2 * (n - 1))), rel=1e-9)
     assert out.loc[0, "df2"] == 2 * (n - 1)
+
+
+def test_cli_constant_variable_warns_in_one_line(tmp_path, capsys):
+    from sa_cli.cli import main
+
+    table = tmp_path / "t.csv"
+    pd.DataFrame({"subject": [1, 1, 2, 2, 3, 3], "m": ["a", "b"] * 3, "y": 3.0}).to_csv(table, index=False)
+    with pytest.raises(SystemExit) as ex:
+        main(["stats", "anova", str(table), "--dv", "y", "--within", "m", "--subject", "subject"])
+    assert ex.value.code in (0, None)
+    err = capsys.readouterr().err
+    assert "warning: 'y' has no variance (every value is the same)" in err and "anova.py" not in err
+    one = tmp_path / "one.csv"
+    pd.DataFrame({"subject": [1] * 4, "m": ["a", "b"] * 2, "y": [1.0, 2.0, 1.5, 2.5]}).to_csv(one, index=False)
+    with pytest.raises(SystemExit) as ex:
+        main(["stats", "anova", str(one), "--dv", "y", "--within", "m", "--subject", "subject", "--model", "mixedlm"])
+    assert ex.value.code == 2
+    assert "at least two subjects" in capsys.readouterr().err

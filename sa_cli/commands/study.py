@@ -6,7 +6,7 @@ Parse, call, print: the work is in :mod:`sa_cli.pipelines.study`.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -28,6 +28,10 @@ from sa_cli.commands._common import (
     warn,
 )
 
+if TYPE_CHECKING:
+    from sa_cli.parallel import ExecutorConfig
+    from sa_cli.study.spec import Study
+
 app = typer.Typer(
     no_args_is_help=True,
     help="Real studies: sessions → trials → tests → results section, from a study description.\n\n"
@@ -40,7 +44,7 @@ StudyWorkersOpt = Annotated[int, typer.Option("--workers", min=1, help="Worker p
                                                                        "(results are identical).")]
 
 
-def _load(study: Path, root: Path | None):  # noqa: ANN202
+def _load(study: Path, root: Path | None) -> Study:
     from sa_cli.pipelines.study import load
 
     st = load(study, root)
@@ -48,7 +52,7 @@ def _load(study: Path, root: Path | None):  # noqa: ANN202
     return st
 
 
-def _executor(workers: int, executor: str, scheduler: str | None):  # noqa: ANN202
+def _executor(workers: int, executor: str, scheduler: str | None) -> ExecutorConfig | None:
     ex = executor_option(executor, workers, scheduler)
     if ex is None and workers > 1:
         from sa_cli.parallel import executor as make
@@ -57,7 +61,7 @@ def _executor(workers: int, executor: str, scheduler: str | None):  # noqa: ANN2
     return ex
 
 
-def _read(st, workers: int, executor: str, scheduler: str | None, analyze: bool = False):  # noqa: ANN001, ANN202
+def _read(st: Study, workers: int, executor: str, scheduler: str | None, analyze: bool = False) -> Any:
     from sa_cli.pipelines.study import analyze_study, discover, study_trials
 
     sessions, _ = discover(st)
