@@ -210,8 +210,9 @@ def fig_likert(table: pd.DataFrame, items: Sequence[str], factor: str, levels: S
     k = len(scale)
     colors = [_diverging(i, k) for i in range(k)]
     rows = [(item, lv) for item in items for lv in levels]
-    fig = Figure(figsize=(7.5, 0.9 + 0.22 * len(rows)))
-    fig.subplots_adjust(left=0.3, right=0.98, top=0.98, bottom=0.6 / (0.9 + 0.22 * len(rows)) + 0.02)
+    height = 1.2 + 0.22 * len(rows)
+    fig = Figure(figsize=(8.0, height))
+    fig.subplots_adjust(left=0.28, right=0.98, top=1 - 0.55 / height, bottom=0.5 / height)
     ax = fig.add_subplot()
     y = np.arange(len(rows))[::-1]
     shares = np.zeros((len(rows), k))
@@ -230,7 +231,8 @@ def fig_likert(table: pd.DataFrame, items: Sequence[str], factor: str, levels: S
     ax.set_yticks(y, labels, fontsize=6)
     ax.set_xlim(0, 1)
     ax.set_xlabel("share of responses")
-    ax.legend(fontsize=6, ncols=min(k, 4), loc="upper center", bbox_to_anchor=(0.5, -0.08), frameon=False)
+    ax.legend(fontsize=6, ncols=k, loc="lower center", bbox_to_anchor=(0.4, 1.0), frameon=False,
+              handlelength=1.2, columnspacing=0.8)
     return fig
 
 

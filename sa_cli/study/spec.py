@@ -466,7 +466,7 @@ def parse_study(raw: Mapping[str, Any], path: Path, root: Path | None = None) ->
         questionnaire = _build(QuestionnaireSpec, q, "questionnaire")
     _cross_check(sessions, trials, metrics, design, questionnaire)
     base = path.parent
-    eff_root = Path(os.path.normpath(Path(root) if root is not None else (base / info.root)))
+    eff_root = Path(os.path.abspath(Path(root) if root is not None else (base / info.root)))
     return Study(path=path, root=eff_root, info=info, sessions=sessions, trials=trials, metrics=metrics,
                  design=design, tests=tests, questionnaire=questionnaire)
 
