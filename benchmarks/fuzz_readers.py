@@ -205,7 +205,8 @@ def _text(name: str, content: str) -> Callable[[Path], Path]:
 
 CONFIG = "[inference]\nrate = 10.0\nconfidence_threshold = 0.6\n[inference.rbii]\nkappa = 0.4\nbeta = 2.0\n"
 GOALS = ("[[goal]]\nname = \"cup\"\nposition = [0.1, 0.2, 0.3]\norientation = [0.0, 0.0, 0.0, 1.0]\n\n"
-         "[[goal]]\nname = \"bottle\"\nposition = [0.3, -0.2, 0.1]\n")
+         "[[goal]]\nname = \"bottle\"\nposition = [0.3, -0.2, 0.1]\n\n"
+         "[[goal]]\nname = \"plate\"\nposition = [-0.2, 0.1, 0.05]\n")  # the example trial's three goals
 BETAS = "subject,interface,beta\nS01,snp,2.5\nS02,snp,1.25\n"
 ANOVA = "subject,method,y\n" + "".join(f"S{s},{m},{s * 0.1 + k * 0.3 + (s * k) % 3 * 0.05:.3f}\n"
                                        for s in range(1, 7) for k, m in enumerate("abc"))

@@ -92,9 +92,12 @@ def read_betas(path: str | Path) -> pd.DataFrame:
     missing = {"subject", "beta"} - set(df.columns)
     if missing:
         raise ConfigError(f"betas table lacks column(s) {', '.join(sorted(missing))}", path)
-    if not np.all(np.isfinite(df["beta"].to_numpy(float))) or (df["beta"] < 0).any():
-        raise ConfigError("betas must be finite and >= 0", path)
-    return df
+    beta = pd.to_numeric(df["beta"], errors="coerce")
+    bad = ~np.isfinite(beta.to_numpy(float)) | (beta.to_numpy(float) < 0)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise ConfigError(f"betas must be finite numbers >= 0 (row {row + 1}: beta {df['beta'].iloc[row]!r})", path)
+    return df.assign(beta=beta.astype(float))
 
 
 def betas_for(trials: Sequence[Any], table: pd.DataFrame | None, default: float) -> tuple[np.ndarray, list[str]]:
@@ -198,11 +201,12 @@ def summarize(predictions: pd.DataFrame) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for method, df in predictions.groupby("method", sort=False):
         known = df[df["true_goal"] >= 0]
-        per_trial = known.groupby("trial_id")
-        shares = {lab: float(per_trial["label"].apply(lambda s, lab=lab: (s == lab).mean()).mean() * 100)
-                  if len(known) else float("nan") for lab in LABELS}
-        ll = per_trial["logloss"].mean()
-        last = df.sort_values("step").groupby("trial_id").tail(1)
+        # whole-column groupby aggregations (no per-group Python): the share of each label per trial
+        flags = pd.DataFrame({lab: (known["label"] == lab).to_numpy() for lab in LABELS}, index=known.index)
+        per_label = flags.groupby(known["trial_id"].to_numpy()).mean()
+        shares = {lab: float(per_label[lab].mean() * 100) if len(known) else float("nan") for lab in LABELS}
+        ll = known.groupby("trial_id")["logloss"].mean()
+        last = df.loc[df.groupby("trial_id", sort=False)["step"].idxmax()]
         last = last[last["true_goal"] >= 0]
         out[str(method)] = {
             "pct_correct_confident": shares["correct_confident"],

@@ -303,7 +303,7 @@ def _read_rosbag2(path: str | Path, topics: set[str] | None = None) -> tuple[lis
                     lst.extend(con.execute("select timestamp, data from messages where topic_id = ?", (tid,)))
                 con.close()
             except sqlite3.DatabaseError as exc:
-                raise LogFormatError(f"corrupt sqlite3 storage {f.name}: {exc}", path) from None
+                raise LogFormatError(f"corrupt sqlite3 storage {f.name}: {_first_line(exc)[:200]}", path) from None
         out = _raw_topics(items, tmeta)
     differ = [t for t, q in storage_qos.items() if _qos_differs(meta["qos"].get(t, ""), q)]
     if differ:

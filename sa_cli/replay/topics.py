@@ -499,8 +499,9 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: rs.ReplayConfig) -> l
             bel = _matrix(c["belief"], dt.count, f"{dt.topic} belief")[idx]
             if bel.shape[1]:
                 if bel.shape[1] != goals.shape[0]:
+                    where = f" (goals from {goals_spec[5:]})" if file_goals is not None else ""
                     raise SchemaError(
-                        f"{dt.topic}: belief has {bel.shape[1]} entries for {goals.shape[0]} goals", rec.path
+                        f"{dt.topic}: belief has {bel.shape[1]} entries for {goals.shape[0]} goals{where}", rec.path
                     )
                 kw["belief"] = rs.hold(ts, bel, grid, snap, None, np.nan)
         for name, key in (("autonomy_cmd", "u_r"), ("robot_cmd", "u_robot")):
