@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from sa_cli.cli import app
 
-pytestmark = pytest.mark.external
+pytestmark = [pytest.mark.external, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = ROOT / "data" / "studies" / "ciaa.toml"
