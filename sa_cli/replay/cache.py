@@ -225,3 +225,216 @@ def cached_decode(
     except OSError as exc:
         warnings.warn(f"cannot write the decode cache at {entry}: {exc}", StaleCacheWarning, stacklevel=2)
     return rec
+
+
+# ---------------------------------------------------------------------------------------- study level
+#
+# Reading a study is one Arrow dataset, not one cache entry per recording: ``CACHE_DIR/trials/<context>/`` holds
+# Arrow IPC shards, each a table with one row per recording (``key`` = the recording's SHA-256, ``name`` = its
+# file name, which the topic maps may read trial metadata from, ``meta`` = JSON of its trials and the warnings
+# reading it gave, ``arrays`` = every array of its trials, end to end). ``context`` digests everything else the
+# trials depend on (topic map, goals file, replay settings, reader versions). A warm read opens the shards once
+# (memory-mapped; arrays are views of them); recordings not found are read and written together as one new
+# shard (atomically: temporary file, then rename), so a changed recording invalidates only its own row (its
+# new hash is a miss). More than `MAX_SHARDS` shards are merged into one.
+
+TRIALS_VERSION = 1
+MAX_SHARDS = 8
+_TRIAL_ARRAYS = (
+    "t", "x", "q", "u_h", "gripper", "mode", "goals", "true_goal", "alpha", "confidence", "predicted_goal",
+    "belief", "u_r", "u_robot", "joints", "raw_axes", "raw_buttons", "body",
+)  # fmt: skip
+
+
+def study_context(parts: dict[str, Any]) -> str:
+    """Digest of what a recording's trials depend on besides its bytes (the study dataset's folder name)."""
+    import hashlib
+
+    from sa_cli.resources import schema_dir
+
+    maps = sorted((schema_dir() / "topic-maps").glob("*.toml"))
+    text = json.dumps(
+        {**parts, "reader": READER_VERSION, "trials": TRIALS_VERSION, "maps": [m.read_text() for m in maps]},
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def trials_to_row(trials: list[Any], warns: list[tuple[str, str]], path: Path) -> tuple[str, bytes]:
+    """(meta JSON, array bytes) of one recording's trials.
+
+    Raises:
+        TypeError: a trial carries `extra` values JSON cannot hold exactly (the recording is not cached).
+    """
+    from dataclasses import asdict
+
+    blobs: list[bytes] = []
+    off = 0
+    metas = []
+    for tr in trials:
+        arrays = {}
+        for name in _TRIAL_ARRAYS:
+            a = getattr(tr, name)
+            if a is None:
+                continue
+            data = np.ascontiguousarray(a).tobytes()
+            arrays[name] = [off, a.dtype.str, list(a.shape)]
+            blobs.append(data)
+            off += len(data)
+        extra = json.loads(json.dumps(tr.extra))
+        if extra != tr.extra or any(type(extra[k]) is not type(v) for k, v in tr.extra.items()):
+            raise TypeError("extra values do not survive JSON")
+        metas.append({
+            "info": asdict(tr.info), "trial_id": tr.trial_id, "source": tr.source, "start_ns": tr.start_ns,
+            "goal_names": list(tr.goal_names), "joint_names": list(tr.joint_names),
+            "mode_names": list(tr.mode_names), "events": [[e.t, e.kind, e.goal] for e in tr.events],
+            "goal_changes": [[g.t, g.from_goal, g.to_goal] for g in tr.goal_changes],
+            "human_predictions": [[h.t, h.observer, h.goal] for h in tr.human_predictions],
+            "extra": tr.extra, "success": tr.success, "arrays": arrays,
+        })  # fmt: skip
+    return json.dumps({"path": str(path), "trials": metas, "warnings": warns}), b"".join(blobs)
+
+
+def trials_from_row(meta: str, data: Any, base: int, path: Path) -> tuple[list[Any], list[tuple[str, str]]]:
+    """The trials and warnings of one row (`data` a buffer holding the row's arrays from offset `base`).
+
+    Raises:
+        ValueError: the row is damaged (callers read the recording again).
+    """
+    from sa_cli.replay.trial import GoalChange, HumanPrediction, Trial, TrialEvent, TrialInfo
+
+    doc = json.loads(meta)
+    trials = []
+    for m in doc["trials"]:
+        arrays = {}
+        for name, (off, dt, shape) in m["arrays"].items():
+            dtype = np.dtype(dt)
+            count = int(np.prod(shape)) if shape else 1
+            arrays[name] = np.frombuffer(data, dtype, count, base + off).reshape(shape)
+        info = dict(m["info"])
+        info["goal_names"] = tuple(info["goal_names"])
+        trial = Trial(
+            info=TrialInfo(**info), trial_id=m["trial_id"], source=str(path), start_ns=int(m["start_ns"]),
+            goal_names=tuple(m["goal_names"]), joint_names=tuple(m["joint_names"]),
+            mode_names=tuple(m["mode_names"]), events=tuple(TrialEvent(*e) for e in m["events"]),
+            goal_changes=tuple(GoalChange(*g) for g in m["goal_changes"]),
+            human_predictions=tuple(HumanPrediction(*h) for h in m["human_predictions"]),
+            extra=m["extra"], success=m["success"], **arrays,
+        )  # fmt: skip
+        trial.validate()
+        trials.append(trial)
+    old = str(doc["path"])
+    warns = [(c, msg.replace(old, str(path)) if old else msg) for c, msg in doc["warnings"]]
+    return trials, warns
+
+
+class StudyCache:
+    """The study-level dataset of one context (see above): look recordings up by hash, add the ones read."""
+
+    def __init__(self, cache_dir: str | Path | None, context: str) -> None:
+        self.dir = Path(cache_dir or default_cache_dir()) / "trials" / context
+        self.rows: dict[tuple[str, str], tuple[Any, int]] = {}  # (hash, name) -> (shard table, row)
+        self.shards: list[Path] = []
+        self._open()
+
+    def _open(self) -> None:
+        import pyarrow.ipc as ipc
+
+        if not self.dir.is_dir():
+            return
+        for shard in sorted(self.dir.glob("shard-*.arrow")):
+            try:
+                table = ipc.open_file(pa.memory_map(str(shard), "r")).read_all()
+                keys = table.column("key").to_pylist()
+                names = table.column("name").to_pylist()
+            except Exception as exc:  # a damaged shard: dropped (its recordings are read again)
+                warnings.warn(f"study cache shard {shard} removed ({exc})", StaleCacheWarning, stacklevel=3)
+                shard.unlink(missing_ok=True)
+                continue
+            self.shards.append(shard)
+            for i, key in enumerate(zip(keys, names, strict=True)):
+                self.rows.setdefault(key, (table, i))
+
+    def get(self, file_hash: str, path: Path) -> tuple[list[Any], list[tuple[str, str]]] | None:
+        """The cached trials and warnings of a recording, or None."""
+        hit = self.rows.get((file_hash, path.name))
+        if hit is None:
+            return None
+        table, i = hit
+        try:
+            col = table.column("arrays")
+            chunk_i, j = 0, i
+            while j >= len(col.chunk(chunk_i)):
+                j -= len(col.chunk(chunk_i))
+                chunk_i += 1
+            chunk = col.chunk(chunk_i)
+            offsets = np.frombuffer(chunk.buffers()[1], np.int64)
+            base = int(offsets[chunk.offset + j])
+            data = chunk.buffers()[2] if chunk.buffers()[2] is not None else b""
+            return trials_from_row(table.column("meta")[i].as_py(), data, base, path)
+        except Exception:  # noqa: BLE001 - a damaged row is a miss
+            return None
+
+    def put(self, rows: list[tuple[str, Path, list[Any], list[tuple[str, str]]]]) -> None:
+        """Write the trials of newly read recordings as one shard (hash, path, trials, warnings per row)."""
+        import hashlib
+
+        keys, names, metas, blobs = [], [], [], []
+        for file_hash, path, trials, warns in rows:
+            try:
+                meta, blob = trials_to_row(trials, warns, path)
+            except (TypeError, ValueError):
+                continue
+            keys.append(file_hash)
+            names.append(path.name)
+            metas.append(meta)
+            blobs.append(blob)
+        if not keys:
+            return
+        table = pa.table({
+            "key": pa.array(keys, pa.string()), "name": pa.array(names, pa.string()),
+            "meta": pa.array(metas, pa.large_string()), "arrays": pa.array(blobs, pa.large_binary()),
+        })  # fmt: skip
+        digest = hashlib.sha256("\n".join(f"{k}/{n}" for k, n in zip(keys, names, strict=True)).encode())
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self._write(table, self.dir / f"shard-{digest.hexdigest()[:24]}.arrow")
+        if len(self.shards) + 1 > MAX_SHARDS:
+            self._merge()
+
+    def _write(self, table: pa.Table, dest: Path) -> None:
+        import pyarrow.ipc as ipc
+
+        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", dir=dest.parent)
+        os.close(fd)
+        try:
+            with pa.OSFile(tmp, "wb") as sink, ipc.new_file(sink, table.schema) as writer:
+                writer.write_table(table)
+            os.replace(tmp, dest)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        self.shards.append(dest)
+
+    def _merge(self) -> None:
+        """All shards into one (rows of the same recording kept once)."""
+        import pyarrow.ipc as ipc
+
+        tables = []
+        for shard in sorted(set(self.shards)):
+            try:
+                tables.append(ipc.open_file(pa.memory_map(str(shard), "r")).read_all())
+            except Exception:  # noqa: BLE001 - vanished or damaged: its rows are simply not merged
+                continue
+        if not tables:
+            return
+        merged = pa.concat_tables(tables)
+        keys = list(zip(merged.column("key").to_pylist(), merged.column("name").to_pylist(), strict=True))
+        first = sorted({k: i for i, k in reversed(list(enumerate(keys)))}.values())
+        merged = merged.take(pa.array(first, pa.int64()))
+        old = sorted(set(self.shards))
+        self.shards = []
+        self._write(merged, self.dir / f"shard-merged-{len(first)}-{os.getpid()}.arrow")
+        for shard in old:
+            if shard not in self.shards:
+                shard.unlink(missing_ok=True)

@@ -8,9 +8,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from sa_cli import __version__
 from sa_cli.errors import SaError, SchemaError
+from sa_cli.outputs import sha256_file
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
-from sa_cli.replay.cache import cached_decode
+from sa_cli.replay.cache import StaleCacheWarning, StudyCache, cached_decode, study_context
 from sa_cli.replay.reader import expand_paths
 from sa_cli.replay.resample import ReplayConfig
 from sa_cli.replay.topics import TopicMap, build_trials, load_topic_map
@@ -178,18 +180,87 @@ def load_many(
 
         load_goals_file(kwargs["goals"])  # a bad goals file is its own error, not every recording's
     files = expand_paths(paths)  # type: ignore[arg-type]
-    jobs = [(p, dict(kwargs)) for p in files]
+    study = _study_cache(kwargs)
+    results: list[Any] = [None] * len(files)
+    hashes: list[str | None] = [None] * len(files)
+    if study is not None:  # one dataset for the whole batch: look every recording up by its hash
+        for i, path in enumerate(files):
+            if path.is_file():
+                hashes[i] = sha256_file(path)
+                hit = study.get(hashes[i], path)  # type: ignore[arg-type]
+                if hit is not None:
+                    results[i] = (hit[0], None, [(_category(c), m) for c, m in hit[1]])
+                    if on_progress is not None:
+                        on_progress(1)
+    todo = [i for i, r in enumerate(results) if r is None]
+    # the study dataset replaces the per-recording decode cache for what it holds
+    jobs = [(files[i], dict(kwargs, use_cache=False) if study is not None else dict(kwargs)) for i in todo]
+    ex = resolve(workers, executor)
     trials: list[Trial] = []
     failures: list[tuple[str, str]] = []
-    ex = resolve(workers, executor)
     if ex.parallel and len(jobs) > 1:
-        results = map_ordered(_load_one, jobs, ex, on_done=on_progress)
-        for (path, _), result in zip(jobs, results, strict=True):
-            _collect(path, result, trials, failures, on_warning, None)
+        for i, result in zip(todo, map_ordered(_load_one, jobs, ex, on_done=on_progress), strict=True):
+            results[i] = result
     else:
-        for job in jobs:
-            _collect(job[0], _load_one(job), trials, failures, on_warning, on_progress)
+        for i, job in zip(todo, jobs, strict=True):
+            results[i] = _load_one(job)
+            if on_progress is not None:
+                on_progress(1)
+    if study is not None:
+        new = [(hashes[i], files[i], results[i][0], [(_category_name(c), m) for c, m in results[i][2]])
+               for i in todo if hashes[i] is not None and results[i][1] is None]
+        try:
+            study.put(new)  # type: ignore[arg-type]
+        except OSError as exc:
+            warnings.warn(f"cannot write the study cache at {study.dir}: {exc}", StaleCacheWarning, stacklevel=2)
+    for path, result in zip(files, results, strict=True):
+        _collect(path, result, trials, failures, on_warning, None)
     return unique_trial_ids(trials), failures
+
+
+def _study_cache(kwargs: dict[str, Any]) -> StudyCache | None:
+    """The study-level dataset for reading with these options (None: caching off, or not keyable)."""
+    if not kwargs.get("use_cache", True):
+        return None
+    tm = kwargs.get("topic_map", AUTO)
+    if isinstance(tm, TopicMap):
+        map_key = tm.text
+    elif isinstance(tm, Path) or str(tm).endswith(".toml"):
+        try:
+            map_key = Path(tm).read_text()
+        except (OSError, UnicodeError):
+            return None
+    else:
+        map_key = str(tm)
+    if "file:" in map_key:
+        return None  # a map reading goals from another file: keyed per recording instead
+    goals = kwargs.get("goals")
+    parts = {
+        "map": map_key, "goals": sha256_file(goals) if goals is not None and Path(goals).is_file() else goals,
+        "rate": kwargs.get("rate", 10.0), "command_timeout": kwargs.get("command_timeout", 0.5),
+        "time_source": kwargs.get("time_source", "header"), "version": __version__,
+    }  # fmt: skip
+    try:
+        return StudyCache(kwargs.get("cache_dir"), study_context(parts))
+    except OSError:
+        return None
+
+
+def _category_name(category: type[Warning]) -> str:
+    return f"{category.__module__}:{category.__qualname__}"
+
+
+def _category(name: str) -> type[Warning]:
+    import importlib
+
+    module, _, qual = name.partition(":")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in qual.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError):
+        return UserWarning
+    return obj if isinstance(obj, type) and issubclass(obj, Warning) else UserWarning
 
 
 def unique_trial_ids(trials: Sequence[Trial]) -> list[Trial]:
