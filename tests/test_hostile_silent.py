@@ -146,6 +146,23 @@ def test_a_bit_flip_in_a_ros1_index_is_reported_not_silent(tmp_path: Path, capsy
         assert_file_error(code, err, bad)
 
 
+def test_a_lost_ros1_index_record_is_reported_not_silent(tmp_path: Path, capsys) -> None:
+    good = _ros1_with_tf(tmp_path / "good.bag")
+    raw = bytearray(good.read_bytes())
+    at = raw.find(b"op=\x04")  # the first index-data record after the chunk: its op no longer says so
+    raw[at + 3] = 0x09
+    bad = tmp_path / "lost.bag"
+    bad.write_bytes(bytes(raw))
+    code, out, err = sa(capsys, "log", "info", bad, "--json", "--no-cache")
+    assert code in (0, 2) and "Traceback" not in err, err
+    if code == 0:
+        topics, problems = _topics(json.loads(out))
+        assert problems, "an index that lost a record must not read as a clean recording"
+        assert topics["/tf"]["declared"] == 90 and topics["/tf"]["count"] < 90
+    else:
+        assert_file_error(code, err, bad)
+
+
 NAN_DESIGN_GOAL = """
 [tasks.task2]
 start = { position = [0.0, -0.30, 0.38], rpy_deg = [90.0, 0.0, 0.0] }

@@ -179,11 +179,17 @@ def read_rosbag1_indexed(path: str | Path, topics: set[str] | None = None) -> li
         )
         order.append(cid)
     chunk_pos: list[int] = []
+    declared: dict[int, int] = {}  # per connection: the counts the chunk-info records declare
     for _ in range(chunk_count):
-        fields, _dpos, _dl, pos = _record(raw, pos)
+        fields, cdpos, cdl, pos = _record(raw, pos)
         if _op(raw, fields) != 6 or _u(raw, fields, "ver") != 1:
             raise NotIndexed("expected a chunk-info record")
         chunk_pos.append(_u(raw, fields, "chunk_pos", 8))
+        counts = np.frombuffer(raw, "<u4", (cdl // 8) * 2, cdpos).reshape(-1, 2)
+        for cid, n in counts.tolist():
+            declared[cid] = declared.get(cid, 0) + n
+    if any(cid not in conns and n for cid, n in declared.items()):
+        raise NotIndexed("chunk info of an unknown connection")  # rosbags' path reports it
     wanted = {cid for cid, (t, _, _) in conns.items() if topics is None or t in topics}
     # per connection: lists of (time, chunk position, offset in the chunk, payload start in `blobs`, length)
     parts: dict[int, list[tuple[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray]]] = {cid: [] for cid in conns}
@@ -193,8 +199,15 @@ def read_rosbag1_indexed(path: str | Path, topics: set[str] | None = None) -> li
         fields, dpos, dl, nxt = _record(raw, cpos)
         if _op(raw, fields) != 5:
             raise NotIndexed("expected a chunk record")
-        cbytes = _decompress(_value(raw, fields, "compression").decode(), memoryview(raw)[dpos : dpos + dl])
         size = _u(raw, fields, "size")
+        compression = _value(raw, fields, "compression").decode()
+        if compression in ("bz2", "lz4"):  # bounded by the declared size and SA_MAX_CHUNK_BYTES
+            from sa_cli.replay.mcap_io import bounded_decompress
+
+            cbytes = bounded_decompress(compression, memoryview(raw)[dpos : dpos + dl], size, path,
+                                        f"chunk at byte {cpos}")
+        else:
+            cbytes = _decompress(compression, memoryview(raw)[dpos : dpos + dl])
         if len(cbytes) != size:
             raise NotIndexed("chunk size differs from its header")
         chunk = np.frombuffer(cbytes, np.uint8)
@@ -239,7 +252,7 @@ def read_rosbag1_indexed(path: str | Path, topics: set[str] | None = None) -> li
         out.append(
             RawTopic(
                 topic, first[1], "ros1", "ros1msg", first[2], times[sort], data, starts[sort], lengths[sort],
-                int(times.shape[0]),
+                sum(declared.get(cid, 0) for cid in cids),  # read vs declared is compared by the caller
             )
         )
     return out
