@@ -17,6 +17,7 @@ from sa_cli.algorithms import bmi
 from sa_cli.errors import SchemaError
 from sa_cli.outputs import check_writable, write_json, write_manifest, write_table
 from sa_cli.replay.trial import Trial
+from sa_cli.safe_names import safe_component
 
 BMI_RATE_HZ = 50.0
 
@@ -89,7 +90,7 @@ def simulate_bmi_study(
     suffix = {"mcap": ".mcap", "rosbag1": ".bag", "rosbag2": ""}[fmt]
     for calibration, trials, truths in results:
         for trial in [calibration, *trials]:
-            write_trials(logs / f"{trial.trial_id}{suffix}", [trial], fmt=fmt, force=force)
+            write_trials(logs / f"{safe_component(trial.trial_id)}{suffix}", [trial], fmt=fmt, force=force)
         truth_rows.extend(truths)
     write_table(pd.DataFrame(sim_bmi.participant_rows(people)), out / "subjects.csv", force=force)
     truth = pd.DataFrame(truth_rows)
