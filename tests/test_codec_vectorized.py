@@ -43,7 +43,7 @@ def _py(value: Any) -> Any:
     """Plain Python values (lists, tuples of str, floats, ints, bools, str) for comparing."""
     if isinstance(value, np.ndarray):
         return [_py(v) for v in value] if value.dtype == object else value.tolist()
-    if isinstance(value, (list, tuple)):
+    if isinstance(value, (list, tuple, codec.Ragged)):
         return [_py(v) for v in value]
     if isinstance(value, np.generic):
         return value.item()

@@ -25,9 +25,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sa_cli.outputs import sha256_file
+from sa_cli.replay.codec import Ragged
 from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
 
-READER_VERSION = 2
+READER_VERSION = 3
 
 
 class StaleCacheWarning(UserWarning):
@@ -47,6 +48,12 @@ def cache_key(path: str | Path, map_digest: str, file_hash: str | None = None) -
 
 
 def _to_arrow(value: Any) -> tuple[pa.Array, dict[str, Any]]:
+    if isinstance(value, Ragged) and value.values.ndim == 1:
+        offsets = pa.array(value.offsets, pa.int64())
+        return pa.LargeListArray.from_arrays(offsets, pa.array(value.values)), {
+            "kind": "ragged_flat",
+            "dtype": value.values.dtype.str,
+        }
     if isinstance(value, np.ndarray) and value.dtype != object:
         if value.ndim == 1:
             return pa.array(value), {"kind": "1d"}
@@ -95,6 +102,13 @@ def _from_arrow(col: pa.ChunkedArray, meta: dict[str, Any], n: int) -> Any:
         if codes.size and (codes.min() < 0 or codes.max() >= len(values)):
             raise ValueError("string codes out of range")
         return values[codes]
+    if kind == "ragged_flat":
+        flat = pa.concat_arrays(col.chunks) if col.num_chunks != 1 else col.chunk(0)
+        offsets = np.asarray(flat.offsets.to_numpy(zero_copy_only=False), np.int64)
+        values = np.asarray(flat.values.to_numpy(zero_copy_only=False), dtype=np.dtype(meta["dtype"]))
+        if offsets.shape[0] != n + 1 or offsets[0] < 0 or np.any(np.diff(offsets) < 0) or offsets[-1] > len(values):
+            raise ValueError("ragged offsets out of range")
+        return Ragged(values, offsets)
     if kind == "ragged":
         dt = np.dtype(meta["dtype"])
         return [np.asarray(v, dtype=dt) for v in col.to_pylist()]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +37,58 @@ _PRIMS: dict[str, str] = {
     "float32": "<f4",
     "float64": "<f8",
 }
+
+
+class Ragged(Sequence):  # type: ignore[type-arg]
+    """Rows of different lengths as one flat array plus offsets: row i is ``values[offsets[i]:offsets[i + 1]]``.
+
+    A column whose messages hold sequences of different lengths (e.g. ``/tf`` with 1 or 7 transforms) is
+    one of these rather than a list of arrays: it is built, cached and reloaded without a Python object per
+    row, and reads like a list of arrays (``len``, ``col[i]``, iteration).
+    """
+
+    def __init__(self, values: np.ndarray, offsets: np.ndarray) -> None:
+        self.values = values
+        self.offsets = np.asarray(offsets, np.int64)
+
+    def __len__(self) -> int:
+        return int(self.offsets.shape[0]) - 1
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            idx = range(len(self))[i]
+            return [self[j] for j in idx]
+        n = len(self)
+        i = int(i)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError("row index out of range")
+        return self.values[self.offsets[i] : self.offsets[i + 1]]
+
+    def __iter__(self) -> Any:
+        o = self.offsets.tolist()
+        v = self.values
+        return (v[a:b] for a, b in zip(o[:-1], o[1:], strict=True))
+
+    def __repr__(self) -> str:
+        return f"Ragged({len(self)} rows, {self.values.shape[0]} values, {self.values.dtype})"
+
+    @classmethod
+    def from_parts(cls, n: int, parts: list[tuple[np.ndarray, np.ndarray]]) -> Ragged:
+        """Rows from runs: each (row indices (m,), values (m, c, ...)) with c the run's row length."""
+        counts = np.zeros(n, np.int64)
+        for idx, v in parts:
+            counts[idx] = v.shape[1]
+        offsets = np.zeros(n + 1, np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        first = parts[0][1]
+        values = np.empty((int(offsets[-1]), *first.shape[2:]), first.dtype)
+        for idx, v in parts:
+            c = v.shape[1]
+            if c:
+                values[(offsets[idx][:, None] + np.arange(c)).reshape(-1)] = v.reshape(-1, *v.shape[2:])
+        return cls(values, offsets)
 
 
 class Unsupported(Exception):
@@ -636,6 +689,11 @@ def _merge_runs(parts: list[tuple[np.ndarray, dict[str, Any]]], n: int, paths: l
             for (idx, _), v in zip(parts, vals, strict=True):
                 arr[idx] = v
             out[p] = arr
+        elif (
+            all(isinstance(v, np.ndarray) and v.ndim >= 2 and v.dtype != object for v in vals)
+            and len({(v.dtype, v.shape[2:]) for v in vals}) == 1
+        ):  # numeric rows whose length differs between runs
+            out[p] = Ragged.from_parts(n, [(idx, v) for (idx, _), v in zip(parts, vals, strict=True)])
         else:
             rows: list[Any] = [None] * n
             for (idx, _), v in zip(parts, vals, strict=True):
