@@ -27,7 +27,7 @@ from sa_cli.commands._common import (
 app = typer.Typer(
     no_args_is_help=True,
     help="Intent inference over recorded trials.\n\n"
-    "Example:  sa infer replay study/logs --methods rbii1,rbii2 --betas betas.csv --out run",
+    "Example:  sa infer replay study/logs --betas betas.csv --out run",
 )
 
 
@@ -67,7 +67,7 @@ def replay_cmd(
 ) -> None:
     """Replay every trial through the inference methods and write RUN (beliefs, predictions, summary).
 
-    Example:  sa infer replay study/logs --methods rbii1,rbii2 --betas betas.csv --out run
+    Example:  sa infer replay study/logs --betas betas.csv --out run
     """
     from sa_cli.pipelines.replay import load_inference_config, replay
 

@@ -33,7 +33,7 @@ def report(
 ) -> None:
     """Draw the study figures (Fig 6.5–6.11, belief traces, 3-D paths) and write report.html.
 
-    Example:  sa report run --out run-report
+    Example:  sa report run
     """
     from sa_cli.report.html import build_report
 

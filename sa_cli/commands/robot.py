@@ -27,7 +27,7 @@ from sa_cli.errors import ConfigError
 app = typer.Typer(
     no_args_is_help=True,
     help="Robot runs in PyBullet: replay recorded arm trials, execute grasps, counterfactual shared control.\n\n"
-    "Example:  sa robot replay trial.bag --frames frames --every 20 --json",
+    "Example:  sa robot replay trial.bag --frames frames --every 20 --out replay",
 )
 
 
@@ -58,7 +58,7 @@ def replay_cmd(
     Writes steps.csv (per step) and summary.json (fk_error_median_m, fk_error_max_m, IK failures,
     joint-limit and collision events).
 
-    Example:  sa robot replay trial.bag --frames frames --every 20 --json
+    Example:  sa robot replay trial.bag --frames frames --every 20 --out replay
     """
     from sa_cli.config import build_config
     from sa_cli.pipelines.robot import RobotReplayConfig, replay_log

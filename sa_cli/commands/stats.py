@@ -24,7 +24,7 @@ from sa_cli.errors import StatsError
 app = typer.Typer(
     no_args_is_help=True,
     help="Metrics tables and statistics of a run directory.\n\n"
-    "Example:  sa stats summarize run --betas betas.csv --likert study/likert.csv",
+    "Example:  sa stats summarize run",
 )
 
 
@@ -50,7 +50,7 @@ def summarize(
 ) -> None:
     """Write metrics tables to RUN/metrics/ and per-scenario statistics to RUN/stats/.
 
-    Example:  sa stats summarize run --betas betas.csv --likert study/likert.csv
+    Example:  sa stats summarize run    (finds betas.csv through the run manifest, likert.csv beside the recordings)
     """
     from sa_cli.pipelines.summarize import summarize_run
 
