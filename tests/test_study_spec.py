@@ -250,3 +250,27 @@ def test_tlx_raw_weighted_and_pairs_by_hand() -> None:
                               ["Strongly Disagree", "Disagree", "Neutral", "Agree", "Strongly Agree"])
     assert lk["Q1"].tolist()[:2] == [4.0, 1.0] and lk["Q1"].isna().tolist()[2:] == [True, True]
     assert "'Maybe' is not on the scale" in notes[0]
+
+
+def test_value_maps_and_a_metric_whose_topic_is_missing(marker_study: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sa_cli.pipelines.study import load, study_trials
+
+    text = BASE.replace('pattern = "{subject}_{condition}.mcap"',
+                        'pattern = "{subject}_{condition}.mcap"\nvalues.condition = { a = "assisted", b = "manual" }')
+    (marker_study / "maps.toml").write_text(text)
+    t = study_trials(load(marker_study / "maps.toml")).trials
+    assert set(t["condition"]) == {"assisted", "manual"}
+    # a value the map does not know makes that session a problem (listed), not a silent drop
+    (marker_study / "maps2.toml").write_text(text.replace(', b = "manual"', ""))
+    data = study_trials(load(marker_study / "maps2.toml"))
+    assert set(data.trials["condition"]) == {"assisted"}
+    assert sum("condition 'b' is not in sessions.values.condition" in m for _, m in data.problems) == 2
+    # a metric on a topic no session has: every session is a problem naming the metric; analyze is exit 2
+    (marker_study / "nope.toml").write_text(BASE + '\n[metrics.pressure]\nkind = "final"\ntopic = "/nope"\n'
+                                                   'field = "x"\n')
+    with pytest.raises(SystemExit) as ex:
+        main(["study", "analyze", str(marker_study / "nope.toml"), "--out", str(marker_study / "run"), "-q"])
+    assert ex.value.code == 2
+    err = capsys.readouterr().err
+    assert "no trials found" in err and "metric 'pressure' needs topic '/nope'" in err
+    assert not (marker_study / "run").exists()
