@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 
 from sa_cli import __version__
-from sa_cli.commands._common import configure_consoles, error_line, state
+from sa_cli.commands._common import clean, configure_consoles, error_line, state
 from sa_cli.errors import SaError
 
 app = typer.Typer(
@@ -93,7 +93,8 @@ def _sa_warning_line(message: Warning | str, category: type[Warning], filename: 
 
         warn(message)
     else:
-        _default_showwarning(message, category, filename, lineno, file, line)  # type: ignore[arg-type]
+        # another library's: Python's format, its text with control characters made visible
+        _default_showwarning(clean(message), category, filename, lineno, file, line)  # type: ignore[arg-type]
 
 
 _default_showwarning = warnings.showwarning

@@ -122,3 +122,16 @@ def test_piped_output_is_not_cut_at_80_columns(tmp_path: Path, capsys: pytest.Ca
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith(f"{path}  mcap")  # > 200 characters, one line
     assert any(line.startswith(f"  {'T' * 150}: subject=") for line in lines)  # one line too
+
+
+def test_warnings_are_printed_clean(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    import sa_cli.cli as cli
+    from sa_cli.stats.anova import StatsWarning
+
+    shown: list[tuple[object, ...]] = []
+    monkeypatch.setattr(cli, "_default_showwarning", lambda *a: shown.append(a))
+    cli._sa_warning_line("a library's \x1b[2J [/x] warning", UserWarning, "lib.py", 7)
+    cli._sa_warning_line(f"ours: {HOSTILE}", StatsWarning, "anova.py", 1)
+    assert shown == [("a library's \\x1b[2J [/x] warning", UserWarning, "lib.py", 7, None, None)]
+    err = capsys.readouterr().err
+    assert err == f"warning: ours: {clean(HOSTILE)}\n" and "\x1b" not in err
