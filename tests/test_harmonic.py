@@ -231,6 +231,17 @@ def test_logged_method(tree: tuple[Path, list[RunSpec]]) -> None:
         run_method("logged", TrialBatch.from_trials([trials[1], plain]), InferenceConfig())
 
 
+def test_orientation_does_not_change_inference(tree: tuple[Path, list[RunSpec]]) -> None:
+    """The goals carry no orientation, so no method's rotation term is on: q (from FK) cannot matter."""
+    top, specs = tree
+    trials = [load_trials(top / s.rel, topic_map="harmonic", use_cache=False)[0] for s in _valid(specs)]
+    turned = [t.with_(q=np.tile(Rotation.from_rotvec([0.3, -0.2, 1.0]).as_quat(), (t.n_steps, 1))) for t in trials]
+    for m in ("amnesic", "memory", "rbii1", "rbii2", "javdani", "dft", "argall-bayes"):
+        a = run_method(m, TrialBatch.from_trials(trials), InferenceConfig()).probs_or_scores
+        b = run_method(m, TrialBatch.from_trials(turned), InferenceConfig()).probs_or_scores
+        np.testing.assert_array_equal(a, b, err_msg=m)
+
+
 def test_logged_fills_and_renormalizes() -> None:
     from sa_cli.algorithms.inference.logged import logged_probabilities
 
