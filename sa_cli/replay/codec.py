@@ -744,7 +744,12 @@ def _decode_runs(
             ref = buf[p0 + idx]
             cand = cand[(buf[pos[cand][:, None] + idx] == ref).all(axis=1)]
         left[cand] = False
-        parts.append((cand, _run_columns(lay, _Run(buf, pos[cand], s0))))
+        step = cand.size if s0 == 0 else max(1, _GATHER_LIMIT // s0)
+        if cand.size > step and _Run(buf, pos[cand[:3]], s0).stride and np.all(np.diff(pos[cand]) == s0):
+            step = cand.size  # evenly spaced: one view, whatever its size
+        for k in range(0, cand.size, step):  # runs too large to gather at once: in blocks of bounded size
+            part = cand[k : k + step]
+            parts.append((part, _run_columns(lay, _Run(buf, pos[part], s0))))
     return _merge_runs(parts, n, leaf_paths(ops))
 
 
