@@ -489,6 +489,8 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tupl
     Raises:
         OutputExistsError: ``out`` exists and not ``force``.
     """
+    import html as _h
+
     from sa_cli.outputs import run_directory, write_json, write_manifest, write_table, write_text
     from sa_cli.report import results as R
 
@@ -566,8 +568,8 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tupl
                         rows.append({"item": item, **{f"Mdn {lv}": R.fmt_num(v, 1) for lv, v in med.items()},
                                      "Friedman": R.apa_friedman(m.friedman), "note": "; ".join(m.warnings)})
                     q_sections.append("<h3>Likert items</h3><p class='note'>Answers coded 1–"
-                                      f"{len(part['scale'])} ({' < '.join(part['scale'])}); medians over "
-                                      "responses; Friedman on the subject means; pairwise Wilcoxon tests in "
+                                      f"{len(part['scale'])} ({_h.escape(' < '.join(part['scale']))}); medians "
+                                      "over responses; Friedman on the subject means; pairwise Wilcoxon tests in "
                                       "questionnaire/likert_wilcoxon.csv.</p>" + R._tbl(pd.DataFrame(rows)))
                     q_sections.append([R.FigureJob("likert", (part["table"], items, first, levels, part["scale"]),
                                                    fig_dir, "q_likert", "Likert answers per item and condition "
