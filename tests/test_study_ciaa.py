@@ -170,6 +170,7 @@ def test_zero_variance_pair_and_questionnaire(analyzed: tuple[Path, dict, Path])
     assert (w.sum(axis=1) == 15).all()
     report = (out / "report.html").read_text()
     assert "F(2, 10) = " in report and "Friedman" in report and "no variance" in report
+    assert "Strongly Disagree &lt; Disagree" in report and "Q14" in report
     assert (out / "manifest.json").is_file()
 
 
