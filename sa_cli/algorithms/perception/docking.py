@@ -17,8 +17,12 @@ frame: up = −Y) and whose height above the ground is known:
 6. the ADA knee-clearance box (26 × 30 × 19 in, h × w × d) is slid under the boundary at each
    candidate; the location is safe when fewer than `max_box_points` points fall inside;
 7. the pose faces the table (perpendicular to the edge, toward the centre for circles); a box
-   mostly hidden from the camera (behind the table top or out of view) counts as free, as in the
-   source, and is flagged ``unobserved``.
+   mostly hidden from the camera (by anything in front of it in the cloud's own range image, or out of
+   view) counts as free, as in the source, and is flagged ``unobserved``; scoring leaves unobserved
+   locations out, as the source does (`match_locations`).
+
+`estimate_ground` finds the camera's height and up axis from the floor in the cloud, for clouds
+without a recorded pose.
 """
 
 from __future__ import annotations
