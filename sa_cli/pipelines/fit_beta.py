@@ -349,7 +349,7 @@ def run_fit_beta(
     compare: bool = False,
     workers: int = 1,
     executor: ExecutorConfig | None = None,
-    topic_map: str = "sa",
+    topic_map: str = "auto",
     goals_path: str | Path | None = None,
     true_goal: str = "recorded",
     strict: bool = False,

@@ -267,7 +267,7 @@ def replay(
     cfg: InferenceConfig | None = None,
     betas_path: str | Path | None = None,
     confusion_path: str | Path | None = None,
-    topic_map: str = "sa",
+    topic_map: str = "auto",
     goals_path: str | Path | None = None,
     rate: float | None = None,
     strict: bool = False,

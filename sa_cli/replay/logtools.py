@@ -461,7 +461,7 @@ def export(
     paths: Sequence[str | Path],
     out: str | Path,
     *,
-    topic_map: str = "sa",
+    topic_map: str = "auto",
     rate: float = 10.0,
     goals: str | Path | None = None,
     force: bool = False,
