@@ -219,3 +219,8 @@ def test_cloud_json_is_records_for_one_and_for_two(tmp_path: Path, capsys: pytes
         assert two["records"][0] == one["records"][0]
         if command == "docking":
             assert one["records"][0]["structures"][0]["shape"] == "rectangular"
+    one = _json(["perceive", "grasps", str(clouds[0])], capsys)
+    two = _json(["perceive", "grasps", *map(str, clouds)], capsys)
+    assert list(one) == list(two) == ["format", "config", "records", "failures"]
+    assert len(one["records"]) == 1 and len(two["records"]) == 2 and one["failures"] == two["failures"] == []
+    assert two["records"][0]["objects"] == one["records"][0]["objects"]
