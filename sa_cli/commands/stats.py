@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import pandas as pd
 import typer
 
 from sa_cli.commands._common import (
@@ -20,6 +19,9 @@ from sa_cli.commands._common import (
     warn,
 )
 from sa_cli.errors import StatsError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 app = typer.Typer(
     no_args_is_help=True,
@@ -100,6 +102,8 @@ def anova(
     Example:  sa stats anova run/metrics/subject_means.csv --dv pct_correct_confident --within method --subject subject
     --subject subject --by group,interface,change_of_intent --posthoc bonferroni
     """
+    import pandas as pd
+
     from sa_cli.outputs import write_table
     from sa_cli.stats.anova import anova_by
     from sa_cli.stats.posthoc import pairwise_ttests, simple_effects_ttests
@@ -176,6 +180,8 @@ def anova(
 
 
 def _read_table(path: Path) -> pd.DataFrame:
+    import pandas as pd
+
     if not path.exists():
         raise StatsError("file not found", path)
     try:
