@@ -274,3 +274,58 @@ def test_value_maps_and_a_metric_whose_topic_is_missing(marker_study: Path, caps
     err = capsys.readouterr().err
     assert "no trials found" in err and "metric 'pressure' needs topic '/nope'" in err
     assert not (marker_study / "run").exists()
+
+
+def test_a_factor_read_from_the_recording_per_trial(tmp_path: Path) -> None:
+    """Several trials per recording; the assistance of each trial from its /sa/trial message (trials.factors)."""
+    from sa_cli.pipelines.study import load, study_trials
+
+    data = tmp_path / "data"
+    data.mkdir()
+    s0 = 1_700_000_000_000_000_000
+    plan = {"S1": ["none", "rbii2", "none", "rbii2"], "S2": ["rbii2", "none", "rbii2", "none"],
+            "S3": ["none", "rbii2", "bogus", "rbii2"]}
+    for subject, levels in plan.items():
+        trials = []
+        for i, lv in enumerate(levels):
+            tr = _trial(f"{subject}_{i}", s0 + i * 10**10, ["start", "end"], n=20 + 5 * i, seed=i)
+            trials.append(dataclasses.replace(tr, info=dataclasses.replace(tr.info, assistance=lv)))
+        write_trials(data / f"{subject}.mcap", trials)
+    (tmp_path / "study.toml").write_text('''
+[study]
+root = "data"
+[sessions]
+glob = "*.mcap"
+pattern = "{subject}.mcap"
+[trials]
+split = "markers"
+marker_topic = "/sa/event"
+marker_field = "kind"
+id_topic = "/sa/trial"
+id_field = "trial_id"
+factors.assistance = { topic = "/sa/trial", field = "assistance", values = { none = "teleop", rbii2 = "shared" } }
+[metrics.time_s]
+kind = "duration"
+[design]
+within = ["assistance"]
+levels = { assistance = ["teleop", "shared"] }
+''')
+    st = load(tmp_path / "study.toml")
+    res = study_trials(st)
+    t = res.trials
+    assert list(t.columns[:5]) == ["subject", "assistance", "trial", "trial_id", "session"]
+    assert len(t) == 11  # S3's third trial has an unmapped level: listed and skipped
+    assert [m for _, m in res.problems] == [
+        "trial 3: assistance 'bogus' is not in trials.factors.assistance.values; trial skipped"]
+    expect = {f"{s}_{i}": {"none": "teleop", "rbii2": "shared"}[lv] for s, lv_ in plan.items()
+              for i, lv in enumerate(lv_) if lv != "bogus"}
+    assert dict(zip(t["trial_id"], t["assistance"], strict=True)) == expect
+    # a design factor that is neither a path field nor a trial factor is one clear line
+    with pytest.raises(ConfigError, match="design.within: 'mode' is not a field of sessions.pattern or "
+                                          "trials.factors"):
+        from sa_cli.study.spec import parse_study
+
+        doc = tomllib.loads((tmp_path / "study.toml").read_text())
+        doc["design"]["within"] = ["mode"]
+        doc["design"].pop("levels")
+        parse_study(doc, tmp_path / "study.toml")

@@ -105,7 +105,7 @@ def discover(study: Study) -> tuple[list[Session], list[tuple[str, str]]]:
                 bad = (f"{name} {fields[name]!r} is not in sessions.values.{name} "
                        f"(expected one of: {', '.join(vmap)})")
         for name, lv in levels.items():
-            if not bad and fields.get(name) not in lv:
+            if not bad and name in fields and fields[name] not in lv:
                 bad = f"{name} {fields.get(name)!r} is not a level in design.levels.{name} ({', '.join(lv)})"
         if bad:
             problems.append((str(p), f"{bad}; session skipped"))
@@ -178,7 +178,53 @@ def _needed_topics(study: Study) -> set[str]:
     t = study.trials
     topics = {m.topic for m in study.metrics.values() if isinstance(m, (CountMetric, FinalMetric, DistanceMetric))}
     topics |= {x for x in (t.marker_topic, t.id_topic) if x}
+    topics |= {f.topic for f in t.factors.values()}
     return topics
+
+
+def trial_factors(study: Study, rec: Any, windows: list[Window]) -> tuple[list[dict[str, str] | None], list[str]]:
+    """The ``trials.factors`` of each window: the field on the last message at or before the trial's start, else
+    on the first message inside it, mapped by the factor's ``values`` (None: the trial is skipped, see problems).
+
+    Raises:
+        SegmentError: the recording lacks a factor's topic or field (the session is skipped).
+    """
+    out: list[dict[str, str] | None] = [{} for _ in windows]
+    problems: list[str] = []
+    levels = {f: [str(v) for v in lv] for f, lv in study.design.levels.items()}
+    for name, fac in study.trials.factors.items():
+        if fac.topic not in rec.topics:
+            raise SegmentError(f"factor {name!r} needs topic {fac.topic!r}, which the recording does not hold "
+                               f"(topics: {', '.join(sorted(rec.topics))})")
+        tp = rec.topics[fac.topic]
+        if fac.field not in tp.cols:
+            raise SegmentError(f"factor {name!r} needs field {fac.field!r} of {fac.topic!r}, which has: "
+                               f"{', '.join(sorted(tp.cols))}")
+        ns = np.asarray(tp.log_ns)
+        order = np.argsort(ns, kind="stable")
+        ns_sorted = ns[order]
+        col = tp.cols[fac.field]
+        for i, w in enumerate(windows):
+            if out[i] is None:
+                continue
+            k = int(np.searchsorted(ns_sorted, w.start_ns, side="right")) - 1
+            if k < 0 and len(ns_sorted) and ns_sorted[0] <= w.end_ns:
+                k = 0
+            if k < 0:
+                problems.append(f"trial {w.trial}: no {fac.topic} message for factor {name!r} before its end; "
+                                "trial skipped")
+                out[i] = None
+                continue
+            raw = id_text(col[order[k]])
+            value = fac.values.get(raw, raw if not fac.values else None)
+            if value is None or (name in levels and value not in levels[name]):
+                problems.append(f"trial {w.trial}: {name} {raw!r} is not "
+                                + (f"in trials.factors.{name}.values" if value is None else
+                                   f"a level in design.levels.{name}") + "; trial skipped")
+                out[i] = None
+                continue
+            out[i][name] = value  # type: ignore[index]
+    return out, problems
 
 
 def _windows(study: Study, session: Session, rec: Any, table: dict | None) -> tuple[list[Window], int]:
@@ -245,6 +291,13 @@ def read_session(args: tuple[Study, Session, dict | None, dict | None]) -> Sessi
         res.problems.append(f"{exc}; session skipped")
         res.skipped = True
         return res
+    try:
+        factors, fac_problems = trial_factors(study, rec, windows)
+    except SegmentError as exc:
+        res.problems.append(f"{exc}; session skipped")
+        res.skipped = True
+        return res
+    res.problems += fac_problems
     res.n_found = len(windows)
     if discarded:
         res.problems.append(f"{discarded} start(s) discarded by a {study.trials.restart!r} marker (not trials)")
@@ -255,11 +308,16 @@ def read_session(args: tuple[Study, Session, dict | None, dict | None]) -> Sessi
         res.skipped = True
         return res
     res.problems += problems
-    prefix = {study.design.subject: session.fields[study.design.subject]}
-    prefix |= {f: session.fields[f] for f in study.design.factors}
-    prefix |= {k: v for k, v in session.fields.items() if k not in prefix and k != study.trials.id_from_path}
+    by_trial = {w.trial: f for w, f in zip(windows, factors, strict=True)}
     for r in rows:
         w: Window = r.pop("_window")
+        fac = by_trial[w.trial]
+        if fac is None:
+            continue
+        values = {**session.fields, **fac}
+        prefix = {study.design.subject: values[study.design.subject]}
+        prefix |= {f: values[f] for f in study.design.factors}
+        prefix |= {k: v for k, v in values.items() if k not in prefix and k != study.trials.id_from_path}
         res.rows.append({**prefix, "trial": w.trial, "trial_id": w.trial_id or f"{session.rel}#{w.trial}",
                          "session": session.rel, **r})
     return res
@@ -290,7 +348,7 @@ def study_trials(study: Study, ex: ExecutorConfig | None = None,
     rows = [row for r in results for row in r.rows]
     fields = study.sessions.fields
     lead = [study.design.subject, *study.design.factors]
-    lead += [f for f in fields if f not in lead and f != study.trials.id_from_path]
+    lead += [f for f in [*fields, *study.trials.factors] if f not in lead and f != study.trials.id_from_path]
     columns = [*lead, *FIXED_COLUMNS, *study.metric_names]
     trials = pd.DataFrame(rows, columns=columns)
     for m in study.metric_names:

@@ -116,6 +116,20 @@ def _literal(text: str) -> str:
 
 
 @dataclass(frozen=True)
+class TrialFactor:
+    """A factor read from the recording (``[trials.factors.NAME]``): the value of ``field`` on ``topic`` on the
+    last message at or before the trial's start (else the first one inside the trial), mapped by ``values``."""
+
+    topic: str = ""
+    field: str = ""
+    values: dict[str, str] = dataclasses.field(default_factory=dict)
+
+    def validate(self) -> None:
+        if not self.topic or not self.field:
+            raise ConfigError("trials.factors: expected a topic and a field for each factor")
+
+
+@dataclass(frozen=True)
 class TrialsSpec:
     """``[trials]``: how a session splits into trials and where each trial's configuration comes from.
 
@@ -131,6 +145,8 @@ class TrialsSpec:
             (``id_match = "order"``) or the last value at or before the trial's start (``"before_start"``).
         id_from_path: or the id is this field of ``sessions.pattern``.
         configs: the configuration table, JSON (an object keyed by id) or CSV (``config_key`` column).
+        factors: design factors read from the recording per trial (:class:`TrialFactor`), for what the
+            path does not say (e.g. an assistance level recorded in a topic).
     """
 
     split: Literal["recording", "markers", "table"] = "recording"
@@ -146,6 +162,7 @@ class TrialsSpec:
     id_from_path: str = ""
     configs: str = ""
     config_key: str = "id"
+    factors: dict[str, TrialFactor] = field(default_factory=dict)
 
     def validate(self) -> None:
         if self.split == "markers" and not self.marker_topic:
@@ -445,7 +462,16 @@ def parse_study(raw: Mapping[str, Any], path: Path, root: Path | None = None) ->
         raise ConfigError(f"unknown key {unknown[0]} (expected one of: {', '.join(_SECTIONS)})")
     info = _build(StudyInfo, raw.get("study", {}), "study")
     sessions = _build(SessionsSpec, raw.get("sessions", {}), "sessions")
-    trials = _build(TrialsSpec, raw.get("trials", {}), "trials")
+    traw = raw.get("trials", {})
+    if isinstance(traw, Mapping) and "factors" in traw:
+        facs = traw["factors"]
+        if not isinstance(facs, Mapping):
+            raise ConfigError("trials.factors: expected a table of {topic, field, values} per factor")
+        traw = {**traw, "factors": {k: _build(TrialFactor, v, f"trials.factors.{k}") for k, v in facs.items()}}
+        for k in traw["factors"]:
+            if k in sessions.fields:
+                raise ConfigError(f"trials.factors.{k}: already a field of sessions.pattern")
+    trials = _build(TrialsSpec, traw, "trials")
     metrics_raw = raw.get("metrics", {})
     if not isinstance(metrics_raw, Mapping) or not metrics_raw:
         raise ConfigError("metrics: expected at least one [metrics.NAME] table")
@@ -473,15 +499,15 @@ def parse_study(raw: Mapping[str, Any], path: Path, root: Path | None = None) ->
 
 def _cross_check(sessions: SessionsSpec, trials: TrialsSpec, metrics: dict[str, Metric], design: DesignSpec,
                  questionnaire: QuestionnaireSpec | None) -> None:
-    fields = sessions.fields
+    fields = [*sessions.fields, *trials.factors]
     if design.subject not in fields:
-        raise ConfigError(f"design.subject: {design.subject!r} is not a field of sessions.pattern "
+        raise ConfigError(f"design.subject: {design.subject!r} is not a field of sessions.pattern or trials.factors "
                           f"(expected one of: {', '.join(fields)})")
     for key, names in (("within", design.within), ("between", design.between),
                        ("block", (design.block,) if design.block else ())):
         for f in names:
             if f not in fields:
-                raise ConfigError(f"design.{key}: {f!r} is not a field of sessions.pattern "
+                raise ConfigError(f"design.{key}: {f!r} is not a field of sessions.pattern or trials.factors "
                                   f"(expected one of: {', '.join(fields)})")
             if f == design.subject:
                 raise ConfigError(f"design.{key}: {f!r} is the subject field")
@@ -489,7 +515,7 @@ def _cross_check(sessions: SessionsSpec, trials: TrialsSpec, metrics: dict[str, 
         if name not in design.factors:
             raise ConfigError(f"design.levels.{name}: not a factor of the design "
                               f"(expected one of: {', '.join(design.factors)})")
-    if trials.id_from_path and trials.id_from_path not in fields:
+    if trials.id_from_path and trials.id_from_path not in sessions.fields:
         raise ConfigError(f"trials.id_from_path: {trials.id_from_path!r} is not a field of sessions.pattern "
                           f"(expected one of: {', '.join(fields)})")
     reserved = {"subject", "trial", "trial_id", "session", *design.factors}
