@@ -151,6 +151,8 @@ def test_a_kinova_bag_is_read_everywhere_without_map(kinova_bag: Path, tmp_path:
     doc = _json(["infer", "replay", str(kinova_bag), "--goals", str(goals), "--true-goal", "final",
                  "--out", str(tmp_path / "run")], capsys)
     assert doc["n_trials"] == 1 and doc["failures"] == []
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["topic_map"] == "auto" and manifest["topic_maps"] == {str(kinova_bag): "kinova"}
     info = _json(["log", "info", str(kinova_bag)], capsys)["records"][0]
     assert info["map"] == "kinova" and info["trials"][0]["n_steps"] == 30
     assert _sa(["log", "export", str(kinova_bag), "--map", "sa", "--out", str(tmp_path / "x.csv")]) == 2

@@ -278,6 +278,8 @@ def replay(
     true_goal: str = "recorded",
     on_progress: Callable[[int], Any] | None = None,
     on_total: Callable[[int], Any] | None = None,
+    workers: int = 1,
+    executor: Any = None,
 ) -> ReplayResult:
     """Replay recordings through the inference methods and write the run directory `out`.
 
@@ -300,6 +302,8 @@ def replay(
             the trial's final position; for unlabelled foreign recordings).
         on_progress: advance callback (one unit per recording read and per method run).
         on_total: called once with the number of progress units, before the work starts.
+        workers, executor: where recordings are read (`sa_cli.parallel`: processes, or a dask cluster);
+            the results are identical.
 
     Returns:
         `ReplayResult` with the summary and failures.
@@ -310,6 +314,7 @@ def replay(
         ReplayFailed: `strict` and some inputs failed.
     """
     from sa_cli.replay import expand_paths, load_many  # helper A's reader
+    from sa_cli.replay.load import maps_used
 
     cfg = cfg or InferenceConfig()
     rate = float(rate or cfg.rate)
@@ -336,7 +341,7 @@ def replay(
         on_total(len(files) + len(methods))
     trials, failures = load_many(
         files, topic_map=topic_map, rate=rate, cache_dir=cache_dir, use_cache=use_cache, goals=goals_path,
-        on_progress=on_progress,
+        on_progress=on_progress, workers=workers, executor=executor,
     )
     if true_goal == "final":
         trials = [true_goal_from_final(tr) for tr in trials]
@@ -362,7 +367,8 @@ def replay(
         warnings += confusion_warnings
     inputs = [*files] + [p for p in (goals_path, betas_path, confusion_path, config_path) if p]
     summary = write_run(out, usable, cfg, methods, betas, inputs, on_progress, confusion=confusion, force=force, extra={
-        "topic_map": topic_map, "true_goal": true_goal, "betas": str(betas_path) if betas_path else None,
+        "topic_map": topic_map, "topic_maps": maps_used(files, topic_map), "true_goal": true_goal,
+        "betas": str(betas_path) if betas_path else None,
         "confusion": str(confusion_path) if confusion_path else None,
         "failures": [{"path": p, "error": m} for p, m in failures], "warnings": warnings,
     })

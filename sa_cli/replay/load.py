@@ -85,6 +85,18 @@ def resolve_map(path: str | Path, topic_map: str | Path | TopicMap = AUTO) -> st
     return name
 
 
+def maps_used(paths: Sequence[str | Path], topic_map: str | Path | TopicMap = AUTO) -> dict[str, str]:
+    """The topic map each recording is read with (``auto`` resolved), for run manifests; unreadable ones left out."""
+    out: dict[str, str] = {}
+    for p in paths:
+        try:
+            tm = resolve_map(p, topic_map)
+        except SaError:
+            continue
+        out[str(p)] = tm.name if isinstance(tm, TopicMap) else str(tm)
+    return out
+
+
 def load_trials(
     path: str | Path,
     *,
