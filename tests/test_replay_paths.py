@@ -71,3 +71,20 @@ def test_vectorized_summary_equals_the_per_trial_apply(study: Path, tmp_path: Pa
         for key, value in values.items():
             assert got[method][key] == value or (np.isnan(value) and np.isnan(got[method][key])), (method, key)
     assert json.loads(json.dumps(got)) == json.loads(json.dumps(summarize(pred.iloc[::-1])))
+
+
+@pytest.mark.slow
+def test_replay_on_a_dask_local_cluster_writes_the_same_run(study: Path, tmp_path: Path) -> None:
+    """`sa infer replay --executor dask` (a LocalCluster on loopback) reads the recordings elsewhere; same run."""
+    pytest.importorskip("distributed")
+    from sa_cli.cli import main
+
+    def sa(*args: str) -> None:
+        with pytest.raises(SystemExit) as exc:
+            main(["-q", *args])
+        assert exc.value.code in (0, None), args
+
+    sa("infer", "replay", str(study), "--out", str(tmp_path / "here"), "--cache", str(tmp_path / "c1"))
+    sa("infer", "replay", str(study), "--out", str(tmp_path / "dask"), "--cache", str(tmp_path / "c2"),
+       "--executor", "dask", "--workers", "2")
+    _same_run(tmp_path / "here", tmp_path / "dask")

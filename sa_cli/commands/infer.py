@@ -9,14 +9,18 @@ import typer
 
 from sa_cli.commands._common import (
     ConfigOpt,
+    ExecutorOpt,
     ForceOpt,
     JsonOpt,
     MapOpt,
     QuietOpt,
+    SchedulerOpt,
     SetOpt,
     VerboseOpt,
+    WorkersOpt,
     clean,
     echo,
+    executor_option,
     info,
     print_json,
     progress_callback,
@@ -60,6 +64,9 @@ def replay_cmd(
     ] = "recorded",
     strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero if any recording fails.")] = False,
     cache: Annotated[Path | None, typer.Option("--cache", help="Decode cache directory.")] = None,
+    workers: WorkersOpt = 1,
+    executor_kind: ExecutorOpt = "process",
+    scheduler: SchedulerOpt = None,
     force: ForceOpt = False,
     json_: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -67,11 +74,15 @@ def replay_cmd(
 ) -> None:
     """Replay every trial through the inference methods and write RUN (beliefs, predictions, summary).
 
+    Recordings not in the study cache are read by --workers processes or on dask (--executor dask); the
+    run directory is identical whatever the executor.
+
     Example:  sa infer replay study/logs --betas betas.csv --out run
     """
     from sa_cli.pipelines.replay import load_inference_config, replay
 
     set_verbosity(quiet, verbose)
+    ex = executor_option(executor_kind, workers, scheduler)
     cfg = load_inference_config(config, set_ or [])
     method_list = [m.strip() for m in methods.split(",") if m.strip()] if methods else None
     bar, advance = progress_callback("Replaying", 1)
@@ -82,6 +93,7 @@ def replay_cmd(
             topic_map=topic_map, goals_path=goals,
             rate=rate, strict=False, force=force, cache_dir=cache, config_path=config, true_goal=true_goal,
             on_progress=advance, on_total=lambda n: bar.update(task, total=n) if task is not None else None,
+            workers=workers, executor=ex,
         )
     for w in result.warnings:
         warn(w)
