@@ -143,11 +143,10 @@ def test_trial_mapping(tree: tuple[Path, list[RunSpec]], rel: str) -> None:
     assert tr.duration == pytest.approx(DURATION)
     # ee position = mico_fork_tip; orientation = FK of the joints: fork tip = FK position + R(q)·offset
     np.testing.assert_array_equal(tr.x, spec.fork_tip)
-    ee = np.asarray(decode_recording(top / rel).topics["/robot_position"].cols["mico_end_effector_x"])
-    assert tr.extra["fk_position_error_m"] < 1e-9 and ee.shape == (n,)
+    assert tr.extra["fk_position_error_m"] < 1e-9
     np.testing.assert_allclose(np.linalg.norm(tr.q, axis=1), 1.0, atol=1e-12)
-    ee_xyz = np.stack([decode_recording(top / rel).topics["/robot_position"].cols[f"mico_end_effector_{a}"]
-                       for a in "xyz"], axis=1)
+    rp = pd.read_csv(top / rel / "text_data" / "robot_position.csv")
+    ee_xyz = rp[[f"mico_end_effector_{a}" for a in "xyz"]].to_numpy()
     np.testing.assert_allclose(ee_xyz + Rotation.from_quat(tr.q).apply(FORK_OFFSET), spec.fork_tip, atol=1e-12)
     np.testing.assert_array_equal(tr.joints, spec.joints)
     assert tr.joint_names[:6] == tuple(f"mico_joint_{i}" for i in range(1, 7))
