@@ -135,3 +135,26 @@ def test_warnings_are_printed_clean(capsys: pytest.CaptureFixture[str], monkeypa
     assert shown == [("a library's \\x1b[2J [/x] warning", UserWarning, "lib.py", 7, None, None)]
     err = capsys.readouterr().err
     assert err == f"warning: ours: {clean(HOSTILE)}\n" and "\x1b" not in err
+
+
+def test_seeded_fuzz_of_hostile_names_prints_them_exactly() -> None:
+    """2,000 seeded strings of markup, backslashes, emoji codes and control characters: `esc` inside and
+    before a tag, and `styled`, print exactly `clean(text)` (one line) and never an escape character."""
+    import random
+
+    from sa_cli.commands._common import styled
+
+    rng = random.Random(16)
+    pieces = [*"[]/\\=:;ab \x1b\x07\x00\x9b\u202e\n\t", "[/x]", "[link=http://e]", "[bold]", "\x1b[31m",
+              "\x1b]8;;", ":smile:", "[[goal]]", "\\[", "\\\\[", "[x, y, z]"]
+    for _ in range(2000):
+        s = "".join(rng.choice(pieces) for _ in range(rng.randint(1, 30)))
+        want = clean(s, newlines=False)
+        for markup, expected in ((f"[bold]{esc(s)}[/bold]", want), (f"x {esc(s)}[bold]y[/bold]", f"x {want}y")):
+            buf = io.StringIO()
+            Console(file=buf, width=10_000, color_system=None, emoji=False).print(markup, highlight=False,
+                                                                                  soft_wrap=True)
+            assert buf.getvalue() == expected + "\n", repr(s)
+        buf = io.StringIO()
+        Console(file=buf, width=10_000, color_system=None).print(styled((s, "bold"), " t"), soft_wrap=True)
+        assert buf.getvalue() == want + " t\n" and "\x1b" not in buf.getvalue(), repr(s)

@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
-from rich.markup import escape as _markup_escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.text import Text
 
@@ -26,8 +25,8 @@ from sa_cli.outputs import to_jsonable
 
 T = TypeVar("T")
 
-console = Console()
-err_console = Console(stderr=True)
+console = Console(emoji=False)  # ":smile:" in a name prints as written
+err_console = Console(stderr=True, emoji=False)
 
 # C0 controls but newline and tab, DEL, C1 controls, and the Unicode bidirectional overrides/isolates
 # (which reorder what a terminal shows).
@@ -53,9 +52,39 @@ def clean(text: object, newlines: bool = True) -> str:
     return pattern.sub(_visible, s) if pattern.search(s) else s
 
 
+_BRACKET = re.compile(r"(\\*)\[")
+_TAG_START = re.compile(r"\[[a-z#/@][^[]*?]")  # what rich's markup parser takes for a tag
+
+
 def esc(text: object) -> str:
-    """`text` for interpolating into a rich markup string: one line, control characters visible, markup escaped."""
-    return _markup_escape(clean(text, newlines=False))
+    """`text` for interpolating into a rich markup string: one line, control characters visible, markup escaped.
+
+    Prefer `styled` (no markup at all); `esc` is exact except that trailing backslashes are written for a
+    tag that follows (``[bold]{esc(x)}[/bold]``), as rich's own `escape` does.
+    """
+    s = clean(text, newlines=False)
+
+    def one(m: re.Match[str]) -> str:
+        slashes = m.group(1)
+        if _TAG_START.match(s, m.end() - 1):  # a would-be tag: rich reads 2k+1 backslashes as k and a literal "["
+            return slashes * 2 + "\\["
+        return (slashes + "\\" if slashes else "") + "["  # plain text: rich turns one "\\[" into "["
+
+    s = _BRACKET.sub(one, s)
+    trailing = len(s) - len(s.rstrip("\\"))
+    return s + "\\" * trailing
+
+
+def styled(*parts: object) -> Text:
+    """A line of plain text with styles and no markup: each part a value or a (value, style) pair.
+
+    Example: ``console.print(styled((path, "bold"), f": {n} points"))``; values are `clean`-ed (one line).
+    """
+    text = Text()
+    for part in parts:
+        value, style = part if isinstance(part, tuple) else (part, "")
+        text.append(clean(value, newlines=False), style=style or None)
+    return text
 
 
 def configure_consoles() -> None:

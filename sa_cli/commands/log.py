@@ -27,6 +27,7 @@ from sa_cli.commands._common import (
     print_result,
     progress_callback,
     set_verbosity,
+    styled,
     warn,
 )
 
@@ -98,12 +99,12 @@ def info_cmd(
 def _print_info(r: dict, verbose: bool) -> None:
     from rich.table import Table
 
-    console.print(
-        f"[bold]{esc(r['path'])}[/bold]  {r['format']}, {r['messages']} messages, {r['duration_s']:.2f} s"
-        + (f", schema v{esc(r['schema_version'])}" if r["schema_version"] else "")
-        + (f", map {esc(r['map'])}" if r["map"] else ""),
-        highlight=False,
-    )
+    console.print(styled(
+        (r["path"], "bold"),
+        f"  {r['format']}, {r['messages']} messages, {r['duration_s']:.2f} s"
+        + (f", schema v{r['schema_version']}" if r["schema_version"] else "")
+        + (f", map {r['map']}" if r["map"] else ""),
+    ), highlight=False, soft_wrap=True)
     table = Table(show_edge=False, pad_edge=False)
     for col in ("topic", "type", "count", "declared", "rate Hz"):
         table.add_column(col, justify="right" if col in ("count", "declared", "rate Hz") else "left")
@@ -111,8 +112,8 @@ def _print_info(r: dict, verbose: bool) -> None:
         declared = "—" if t["declared"] is None else str(t["declared"])
         style = "red" if t["declared"] is not None and t["declared"] != t["count"] else None
         table.add_row(
-            esc(t["topic"]),
-            esc(t["type"] or f"({t['encoding']})"),
+            styled(t["topic"]),
+            styled(t["type"] or f"({t['encoding']})"),
             str(t["count"]),
             declared,
             _fmt_rate(t["rate_hz"]),
@@ -137,15 +138,13 @@ def _print_info(r: dict, verbose: bool) -> None:
     if r["trials"]:
         console.print(f"trials: {len(r['trials'])}")
         for t in r["trials"] if verbose or len(r["trials"]) <= 10 else r["trials"][:10]:
-            console.print(
-                f"  {esc(t['trial_id'])}: subject={esc(t['subject'])} interface={esc(t['interface'])} "
-                f"task={esc(t['task'])} trial={esc(t['trial'])} stage={esc(t['stage'])} "
-                f"assistance={esc(t['assistance'])} goals={len(t['goals'])} "
-                f"steps={t['n_steps']} ({t['duration_s']:.1f} s)",
-                highlight=False,
-            )
+            console.print(styled(
+                f"  {t['trial_id']}: subject={t['subject']} interface={t['interface']} task={t['task']} "
+                f"trial={t['trial']} stage={t['stage']} assistance={t['assistance']} goals={len(t['goals'])} "
+                f"steps={t['n_steps']} ({t['duration_s']:.1f} s)"
+            ), highlight=False, soft_wrap=True)
     for p in r["problems"]:
-        console.print(f"[yellow]problem:[/yellow] {esc(p)}", highlight=False)
+        console.print(styled(("problem:", "yellow"), " ", p), highlight=False, soft_wrap=True)
 
 
 @app.command("tf")

@@ -19,12 +19,12 @@ from sa_cli.commands._common import (
     SetOpt,
     VerboseOpt,
     console,
-    esc,
     info,
     print_json,
     print_records,
     progress_callback,
     set_verbosity,
+    styled,
     warn,
 )
 from sa_cli.errors import CheckFailed, CloudError, ConfigError
@@ -96,13 +96,13 @@ def segment(
         print_records(records, failures)
     else:
         for r in records:
-            console.print(f"[bold]{esc(r['cloud'])}[/bold]: {r['n_points']} points ({r['nan_dropped']} NaN dropped); "
-                          f"plane {esc(r['plane'])} with {r['n_table']} inliers; {r['n_clusters']} clusters",
-                          highlight=False)
+            console.print(styled((r["cloud"], "bold"), f": {r['n_points']} points ({r['nan_dropped']} NaN dropped); "
+                                 f"plane {r['plane']} with {r['n_table']} inliers; {r['n_clusters']} clusters"),
+                          highlight=False, soft_wrap=True)
             for c in r["clusters"]:
-                flag = "  [yellow]may be merged[/yellow]" if c["may_be_merged"] else ""
-                console.print(f"  cluster {esc(c['id'])}: {c['n_points']} pts, centroid {esc(c['centroid'])}, "
-                              f"extent {esc(c['extent'])}{flag}", highlight=False)
+                flag = ("  may be merged", "yellow") if c["may_be_merged"] else ""
+                console.print(styled(f"  cluster {c['id']}: {c['n_points']} pts, centroid {c['centroid']}, "
+                                     f"extent {c['extent']}", flag), highlight=False, soft_wrap=True)
     _failures(failures, strict)
 
 
@@ -203,12 +203,12 @@ def docking(
     else:
         for r in records:
             shapes = ", ".join(f"{s['id']}:{s['shape']}@{s['height']:.2f}m" for s in r["structures"]) or "none"
-            console.print(f"[bold]{esc(r['cloud'])}[/bold]: surfaces {esc(shapes)}; {r['n_safe']} safe of "
-                          f"{len(r['locations'])} locations", highlight=False)
+            console.print(styled((r["cloud"], "bold"), f": surfaces {shapes}; {r['n_safe']} safe of "
+                                 f"{len(r['locations'])} locations"), highlight=False, soft_wrap=True)
             for loc in r["locations"]:
-                console.print(f"  {loc['id']:>2} s{esc(loc['structure_id'])} {esc(loc['status']):<10} "
-                              f"x={loc['position'][0]:+.2f} z={loc['position'][2]:+.2f} "
-                              f"yaw={loc['yaw_deg']:+.0f}°  {esc(loc['reason'])}", highlight=False)
+                console.print(styled(f"  {loc['id']:>2} s{loc['structure_id']} {loc['status']:<10} "
+                                     f"x={loc['position'][0]:+.2f} z={loc['position'][2]:+.2f} "
+                                     f"yaw={loc['yaw_deg']:+.0f}°  {loc['reason']}"), highlight=False, soft_wrap=True)
     _failures(failures, strict)
 
 
@@ -308,11 +308,11 @@ def score(
 def _print_table(df: object, title: str) -> None:
     from rich.table import Table
 
-    table = Table(title=esc(title))
+    table = Table(title=styled(title))
     for col in df.columns:  # type: ignore[attr-defined]
-        table.add_column(esc(col))
+        table.add_column(styled(col))
     for _, row in df.iterrows():  # type: ignore[attr-defined]
-        table.add_row(*[f"{v:.4g}" if isinstance(v, float) else esc(v) for v in row])
+        table.add_row(*[f"{v:.4g}" if isinstance(v, float) else styled(v) for v in row])
     console.print(table)  # piped / captured: not squeezed into 80 columns (configure_consoles)
 
 
