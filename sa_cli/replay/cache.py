@@ -252,7 +252,7 @@ def cached_decode(
 # shard (atomically: temporary file, then rename), so a changed recording invalidates only its own row (its
 # new hash is a miss). More than `MAX_SHARDS` shards are merged into one.
 
-TRIALS_VERSION = 1
+TRIALS_VERSION = 2
 MAX_SHARDS = 8
 _TRIAL_ARRAYS = (
     "t", "x", "q", "u_h", "gripper", "mode", "goals", "true_goal", "alpha", "confidence", "predicted_goal",
@@ -275,7 +275,9 @@ def study_context(parts: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
-def trials_to_row(trials: list[Any], warns: list[tuple[str, str]], path: Path) -> tuple[str, bytes]:
+def trials_to_row(
+    trials: list[Any], warns: list[tuple[str, str]], path: Path, topics: Any = None
+) -> tuple[str, bytes]:
     """(meta JSON, array bytes) of one recording's trials.
 
     Raises:
@@ -307,11 +309,12 @@ def trials_to_row(trials: list[Any], warns: list[tuple[str, str]], path: Path) -
             "human_predictions": [[h.t, h.observer, h.goal] for h in tr.human_predictions],
             "extra": tr.extra, "success": tr.success, "arrays": arrays,
         })  # fmt: skip
-    return json.dumps({"path": str(path), "trials": metas, "warnings": warns}), b"".join(blobs)
+    doc = {"path": str(path), "trials": metas, "warnings": warns, "topics": None if topics is None else list(topics)}
+    return json.dumps(doc), b"".join(blobs)
 
 
-def trials_from_row(meta: str, data: Any, base: int, path: Path) -> tuple[list[Any], list[tuple[str, str]]]:
-    """The trials and warnings of one row (`data` a buffer holding the row's arrays from offset `base`).
+def trials_from_row(meta: str, data: Any, base: int, path: Path) -> tuple[list[Any], list[tuple[str, str]], Any]:
+    """The trials, warnings and topic names of one row (`data` a buffer holding its arrays from offset `base`).
 
     Raises:
         ValueError: the row is damaged (callers read the recording again).
@@ -340,7 +343,7 @@ def trials_from_row(meta: str, data: Any, base: int, path: Path) -> tuple[list[A
         trials.append(trial)
     old = str(doc["path"])
     warns = [(c, msg.replace(old, str(path)) if old else msg) for c, msg in doc["warnings"]]
-    return trials, warns
+    return trials, warns, doc.get("topics")
 
 
 class StudyCache:
@@ -370,8 +373,8 @@ class StudyCache:
             for i, key in enumerate(zip(keys, names, strict=True)):
                 self.rows.setdefault(key, (table, i))
 
-    def get(self, file_hash: str, path: Path) -> tuple[list[Any], list[tuple[str, str]]] | None:
-        """The cached trials and warnings of a recording, or None."""
+    def get(self, file_hash: str, path: Path) -> tuple[list[Any], list[tuple[str, str]], Any] | None:
+        """The cached trials, warnings and topic names of a recording, or None."""
         hit = self.rows.get((file_hash, path.name))
         if hit is None:
             return None
@@ -390,14 +393,14 @@ class StudyCache:
         except Exception:  # noqa: BLE001 - a damaged row is a miss
             return None
 
-    def put(self, rows: list[tuple[str, Path, list[Any], list[tuple[str, str]]]]) -> None:
-        """Write the trials of newly read recordings as one shard (hash, path, trials, warnings per row)."""
+    def put(self, rows: list[tuple[str, Path, list[Any], list[tuple[str, str]], Any]]) -> None:
+        """Write the trials of newly read recordings as one shard (hash, path, trials, warnings, topics per row)."""
         import hashlib
 
         keys, names, metas, blobs = [], [], [], []
-        for file_hash, path, trials, warns in rows:
+        for file_hash, path, trials, warns, topics in rows:
             try:
-                meta, blob = trials_to_row(trials, warns, path)
+                meta, blob = trials_to_row(trials, warns, path, topics)
             except (TypeError, ValueError):
                 continue
             keys.append(file_hash)

@@ -30,7 +30,24 @@ def recording_topics(path: str | Path) -> list[str]:
     """
     path = Path(path)
     stat = path.stat() if path.exists() else None
-    return list(_recording_topics(str(path), stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0))
+    key = (str(path), stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0)
+    known = _TOPICS_SEEN.get(key)
+    return list(known if known is not None else _recording_topics(*key))
+
+
+#: Topic names of recordings read through the study cache, by (path, mtime, size): `resolve_map` of a
+#: recording the cache holds (the run manifest's `topic_maps`) then opens nothing.
+_TOPICS_SEEN: dict[tuple[str, int, int], tuple[str, ...]] = {}
+
+
+def _remember_topics(path: Path, topics: Sequence[str] | None) -> None:
+    if topics is None:
+        return
+    try:
+        stat = path.stat()
+    except OSError:
+        return
+    _TOPICS_SEEN[(str(path), stat.st_mtime_ns, stat.st_size)] = tuple(topics)
 
 
 @functools.lru_cache(maxsize=256)
@@ -145,8 +162,11 @@ def _topics_for(tm: TopicMap, path: str | Path) -> set[str] | None:
     return tm.topics_needed([])
 
 
-def _load_one(args: tuple[Path, dict[str, Any]]) -> tuple[list[Trial], str | None, list[tuple[Any, str]]]:
-    """Worker: one recording -> (trials, error message or None, [(warning category, message)])."""
+def _load_one(
+    args: tuple[Path, dict[str, Any]],
+) -> tuple[list[Trial], str | None, list[tuple[Any, str]], tuple[str, ...] | None]:
+    """Worker: one recording -> (trials, error message or None, [(warning category, message)], its topic names
+    when the map was detected from them)."""
     path, kwargs = args
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -162,7 +182,14 @@ def _load_one(args: tuple[Path, dict[str, Any]]) -> tuple[list[Trial], str | Non
             # file's problem, and the batch goes on (the message names the exception for a bug report)
             text = str(exc).splitlines()[0] if str(exc) else ""
             trials, error = [], f"unreadable ({type(exc).__name__}{': ' + text if text else ''})"
-    return trials, error, [(w.category, str(w.message)) for w in caught]
+    topics = None
+    tm = kwargs.get("topic_map", AUTO)
+    if error is None and isinstance(tm, str) and tm == AUTO and path.is_file():
+        try:
+            topics = tuple(recording_topics(path))  # just read (cached): kept in the study cache
+        except SaError:
+            topics = None
+    return trials, error, [(w.category, str(w.message)) for w in caught], topics
 
 
 def load_many(
@@ -201,7 +228,8 @@ def load_many(
                 hashes[i] = sha256_file(path)
                 hit = study.get(hashes[i], path)  # type: ignore[arg-type]
                 if hit is not None:
-                    results[i] = (hit[0], None, [(_category(c), m) for c, m in hit[1]])
+                    results[i] = (hit[0], None, [(_category(c), m) for c, m in hit[1]], hit[2])
+                    _remember_topics(path, hit[2])
                     if on_progress is not None:
                         on_progress(1)
     todo = [i for i, r in enumerate(results) if r is None]
@@ -219,8 +247,10 @@ def load_many(
             if on_progress is not None:
                 on_progress(1)
     if study is not None:
-        new = [(hashes[i], files[i], results[i][0], [(_category_name(c), m) for c, m in results[i][2]])
-               for i in todo if hashes[i] is not None and results[i][1] is None]
+        new = [(hashes[i], files[i], results[i][0], [(_category_name(c), m) for c, m in results[i][2]],
+                results[i][3]) for i in todo if hashes[i] is not None and results[i][1] is None]
+        for i in todo:
+            _remember_topics(files[i], results[i][3])
         try:
             study.put(new)  # type: ignore[arg-type]
         except OSError as exc:
@@ -297,13 +327,13 @@ def unique_trial_ids(trials: Sequence[Trial]) -> list[Trial]:
 
 def _collect(
     path: Path,
-    result: tuple[list[Trial], str | None, list[tuple[Any, str]]],
+    result: tuple[Any, ...],
     trials: list[Trial],
     failures: list[tuple[str, str]],
     on_warning: Callable[[str], object] | None,
     on_progress: Callable[[int], object] | None,
 ) -> None:
-    got, error, caught = result
+    got, error, caught = result[:3]
     trials.extend(got)
     if error is not None:
         failures.append((str(path), error))
