@@ -200,7 +200,7 @@ def run_directory(out: str | Path, force: bool = False) -> Iterator[Path]:
         OutputExistsError: `out` exists (without `force`), appeared while the run was built, or is a
             non-empty folder that is not a run directory.
     """
-    out = Path(out)
+    out = Path(os.path.abspath(out))  # "." and "run/" get a name and a parent
     if force:
         for stale in stale_partials(out):
             shutil.rmtree(stale, ignore_errors=True) if stale.is_dir() else stale.unlink(missing_ok=True)
