@@ -54,6 +54,23 @@ def test_every_example_parses(path: tuple[str, ...]) -> None:
         command.make_context(" ".join(path), words[len(path) + 1:])  # raises click.UsageError when wrong
 
 
+def _everything(command: Any, path: tuple[str, ...] = ()) -> list[tuple[str, str]]:
+    """(where, text) of every help text: commands, groups, options and arguments."""
+    out = [(" ".join(path) or "sa", command.help or "")]
+    out += [(f"{' '.join(path)} {p.name}", getattr(p, "help", None) or "") for p in command.params]
+    for name, sub in getattr(command, "commands", {}).items():
+        out += _everything(sub, (*path, name))
+    return out
+
+
+def test_help_texts_print_as_written() -> None:
+    """Help is rendered as rich markup: a literal "[x]" must be written "\\[x]" or it vanishes from --help."""
+    from rich.text import Text
+
+    for where, text in _everything(typer.main.get_command(app)):
+        assert Text.from_markup(text).plain == text.replace("\\[", "["), f"{where}: {text}"
+
+
 def test_root_help_and_unknown_command() -> None:
     result = CliRunner().invoke(app, ["--help"])
     assert result.exit_code == 0 and "Example" in result.output

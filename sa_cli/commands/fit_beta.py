@@ -48,7 +48,7 @@ def fit_beta(
     config: ConfigOpt = None,
     set_: SetOpt = None,
     topic_map: MapOpt = "auto",
-    goals: Annotated[Path | None, typer.Option("--goals", help="Goals TOML ([[goal]] name, position, orientation).")]
+    goals: Annotated[Path | None, typer.Option("--goals", help="Goals TOML ([\\[goal]] name, position, orientation).")]
     = None,
     true_goal: Annotated[
         str, typer.Option("--true-goal", help="recorded (default) or final: unlabelled steps get the goal "

@@ -55,7 +55,7 @@ def replay_cmd(
     config: ConfigOpt = None,
     set_: SetOpt = None,
     topic_map: MapOpt = "auto",
-    goals: Annotated[Path | None, typer.Option("--goals", help="Goals TOML ([[goal]] name, position, orientation).")]
+    goals: Annotated[Path | None, typer.Option("--goals", help="Goals TOML ([\\[goal]] name, position, orientation).")]
     = None,
     rate: Annotated[float | None, typer.Option("--rate", help="Analysis rate in Hz (default 10).")] = None,
     true_goal: Annotated[

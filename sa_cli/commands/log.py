@@ -212,7 +212,7 @@ def export_cmd(
     topic_map: MapOpt = "auto",
     rate: Annotated[float, typer.Option("--rate", help="Analysis rate in Hz (0 = native sample times).")] = 10.0,
     goals: Annotated[
-        Path | None, typer.Option("--goals", help="Goals TOML ([[goal]] name, position, orientation).")
+        Path | None, typer.Option("--goals", help="Goals TOML ([\\[goal]] name, position, orientation).")
     ] = None,
     command_timeout: Annotated[
         float, typer.Option("--command-timeout", help="Commands older than this (s) count as zero.")

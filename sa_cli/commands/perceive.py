@@ -133,7 +133,7 @@ def docking(
     ] = False,
     ground_frame: Annotated[
         str | None, typer.Option("--ground-frame", help="Ground frame of a recording's /tf tree "
-                                                         "[default: docking.ground_frame = base_footprint].")
+                                                         "(default: docking.ground_frame = base_footprint).")
     ] = None,
     topic: TopicOpt = None,
     index: IndexOpt = None,

@@ -42,7 +42,7 @@ def summarize(
     ] = None,
     posthoc: Annotated[str, typer.Option("--posthoc", help="bonferroni or holm.")] = "bonferroni",
     config: Annotated[
-        Path | None, typer.Option("--config", help="TOML file; its [stats] table sets inference_stages "
+        Path | None, typer.Option("--config", help="TOML file; its \\[stats] table sets inference_stages "
                                                    "(default: stage-one teleop trials, as the dissertation).")
     ] = None,
     force: ForceOpt = False,
