@@ -16,7 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sa_cli.algorithms.rotations import quat_multiply, rotation_vector
 from sa_cli.errors import ConfigError
+
+__all__ = ["PolicyConfig", "autonomy_commands", "quat_multiply", "rotation_vector", "saturate"]
 
 
 @dataclass(frozen=True)
@@ -46,48 +49,6 @@ def saturate(v: np.ndarray, limit: float) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     scale = np.where(n > limit, limit / np.where(n > 0, n, 1.0), 1.0)
     return v * scale
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a ⊗ b of (x, y, z, w) quaternions (broadcasting).
-
-    The one quaternion product of the package (the simulator and the PyBullet arm use it too); plain
-    numpy because it runs per step inside vectorised loops, where building `scipy` Rotations costs more
-    than the product (it is tested against `scipy.spatial.transform.Rotation`).
-    """
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, float), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, float), -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
-def rotation_vector(q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
-    """Axis-angle vector (rad) of the shortest rotation taking orientation `q_from` to `q_to` (base frame).
-
-    That is axis_angle(q_to ⊗ q_from⁻¹). Quaternions are (x, y, z, w), normalised here; a quaternion of
-    norm ~0 (unknown orientation) gives a zero vector.
-    """
-    nf = np.linalg.norm(q_from, axis=-1, keepdims=True)
-    nt = np.linalg.norm(q_to, axis=-1, keepdims=True)
-    known = (nf > 1e-9) & (nt > 1e-9)
-    qf = q_from / np.where(known, nf, 1.0)
-    qt = q_to / np.where(known, nt, 1.0)
-    inv = qf * np.array([-1.0, -1.0, -1.0, 1.0])
-    e = quat_multiply(qt, inv)
-    e = np.where(e[..., 3:4] < 0, -e, e)  # shortest way round
-    xyz, w = e[..., :3], e[..., 3]
-    s = np.linalg.norm(xyz, axis=-1)
-    angle = 2.0 * np.arctan2(s, w)
-    # angle / s -> 2 as s -> 0 (small-angle limit), written to stay finite.
-    factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
-    return np.where(known, xyz * factor[..., None], 0.0)
 
 
 def autonomy_commands(

@@ -426,10 +426,10 @@ def parse_grasps(data: Any, world: Any, path: str | Path | None = None, best_onl
         elif frame == "base":
             from scipy.spatial.transform import Rotation
 
-            from sa_cli.sim.grasp_exec import _yaw_quat  # noqa: PLC0415
+            from sa_cli.algorithms.rotations import quat_from_yaw  # noqa: PLC0415
 
             world_from = np.eye(4)
-            world_from[:3, :3] = Rotation.from_quat(_yaw_quat(world.base_yaw)).as_matrix()
+            world_from[:3, :3] = Rotation.from_quat(quat_from_yaw(world.base_yaw)).as_matrix()
             world_from[:3, 3] = world.base_position
         elif frame != "world":
             raise SchemaError(f"unknown grasp frame {frame!r} (camera, base or world)", path)

@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from sa_cli.algorithms.policy import quat_multiply as quat_mul
+from sa_cli.algorithms.rotations import quat_angle, quat_from_yaw
+from sa_cli.algorithms.rotations import quat_multiply as quat_mul
 from sa_cli.errors import ConfigError, SimulationError
 
 
@@ -125,19 +126,6 @@ def connect() -> BulletClient:
         return BulletClient(connection_mode=p.DIRECT)
 
 
-def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation angle (rad) between (…, 4) unit quaternions."""
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
-    conj = b * np.array([-1.0, -1.0, -1.0, 1.0])
-    rel = quat_mul(conj, a)
-    return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), np.abs(rel[..., 3]))
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
-
-
 @dataclass(frozen=True)
 class IKResult:
     """One IK solution.
@@ -225,8 +213,8 @@ class Arm:
         self._self_pairs = [
             (a, b) for i, a in enumerate(self.arm_links) for b in self.arm_links[i + 2:]
         ] + [(int(f), a) for f in self.finger_indices for a in self.arm_links[:-2]]
-        self._tool = _yaw_quat(self.spec.tool_yaw)
-        self._tool_inv = _yaw_quat(-self.spec.tool_yaw)
+        self._tool = quat_from_yaw(self.spec.tool_yaw)
+        self._tool_inv = quat_from_yaw(-self.spec.tool_yaw)
         self.set_joints(np.array(self.spec.home))
         self.set_gripper(self.finger_max)
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from sa_cli.algorithms.policy import quat_multiply
+from sa_cli.algorithms.rotations import quat_from_matrix, quat_from_yaw, quat_multiply, quat_to_matrix
 from sa_cli.errors import ConfigError, SchemaError, SimulationError
 from sa_cli.sim.arm import Arm, BulletClient, connect, p
 
@@ -206,12 +206,6 @@ def grasp_frame(grasp: Grasp) -> np.ndarray:
     return np.stack([x, y, z], axis=1)
 
 
-def _mat_to_quat(m: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(m).as_quat()
-
-
 def add_table(client: BulletClient, height: float = 0.0, friction: float = 0.8) -> int:
     """A static table-top plane at `height` (m)."""
     col = client.createCollisionShape(p.GEOM_PLANE)
@@ -234,10 +228,6 @@ def add_object(client: BulletClient, obj: SceneObject) -> int:
         col = client.createCollisionShape(p.GEOM_SPHERE, radius=obj.dims[0])
         vis = client.createVisualShape(p.GEOM_SPHERE, radius=obj.dims[0], rgbaColor=obj.rgba)
     return int(client.createMultiBody(obj.mass, col, vis, list(obj.position), list(obj.orientation)))
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
 
 
 def _small_rotation(rng: np.random.Generator, std_rad: float) -> np.ndarray:
@@ -369,7 +359,7 @@ def execute_grasp(
             pos, orn = client.getBasePositionAndOrientation(uid)
             dxy = rng.normal(0.0, cfg.object_position_noise_m, 2)
             yaw = np.radians(rng.normal(0.0, cfg.object_yaw_noise_deg))
-            new_orn = quat_multiply(_yaw_quat(yaw), np.asarray(orn, float))
+            new_orn = quat_multiply(quat_from_yaw(yaw), np.asarray(orn, float))
             client.resetBasePositionAndOrientation(uid, [pos[0] + dxy[0], pos[1] + dxy[1], pos[2]], new_orn.tolist())
             mass = float(client.getDynamicsInfo(uid, -1)[0])
             friction = float(rng.uniform(*cfg.friction_range))
@@ -380,12 +370,12 @@ def execute_grasp(
                                       spinningFriction=0.002, rollingFriction=0.0005)
         body = bodies[grasp.object_id]
         arm = Arm(cfg.arm, client=client, base_position=world.base_position,
-                  base_orientation=_yaw_quat(world.base_yaw).tolist())
+                  base_orientation=quat_from_yaw(world.base_yaw).tolist())
         # Perception error on the grasp.
         rot = _small_rotation(rng, np.radians(cfg.grasp_angle_noise_deg)) @ grasp_frame(grasp)
         centre = grasp.pose[:3, 3] + rng.normal(0.0, cfg.grasp_position_noise_m, 3)
         approach = rot[:, 2]
-        quat_tool_w = arm.ee_to_tool(_mat_to_quat(rot))
+        quat_tool_w = arm.ee_to_tool(quat_from_matrix(rot))
         # Let the objects settle on the table.
         for _ in range(int(0.3 / cfg.time_step)):
             client.stepSimulation()
@@ -537,12 +527,10 @@ def scene_truth_grasps(scene: Mapping[str, Any]) -> list[Grasp]:
     radius (pads perpendicular to the axis). The grasp centre is 2.5 cm below the top (the pads'
     half height), or at the centre for spheres and lateral cylinders.
     """
-    from sa_cli.sim.scenes import _rot
-
     out = []
     for obj in scene["objects"]:
         pos = np.asarray(obj["position"], float)
-        r_obj = _rot(obj["orientation"])
+        r_obj = quat_to_matrix(obj["orientation"])
         dims = obj["dimensions"]
         yaw = float(obj.get("yaw", 0.0))
         kind = str(obj.get("kind", obj["primitive"]))

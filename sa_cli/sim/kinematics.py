@@ -13,58 +13,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sa_cli.algorithms.policy import quat_multiply
+from sa_cli.algorithms.rotations import (
+    _norm,
+    quat_conjugate,
+    quat_from_rotvec,
+    quat_from_rpy,
+    quat_multiply,
+    quat_to_rotvec,
+)
 
-
-def _norm(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    """Conjugate (= inverse for unit quaternions) of (..., 4) quaternions."""
-    out = np.array(q, dtype=float, copy=True)
-    out[..., :3] *= -1.0
-    return out
-
-
-def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation vector (axis × angle, rad), shape (..., 3) → (..., 4)."""
-    r = np.asarray(r, dtype=float)
-    angle = _norm(r)
-    half = 0.5 * angle
-    # sin(θ/2)/θ, with its Taylor series near zero.
-    small = angle < 1e-8
-    scale = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
-    return np.concatenate([r * scale, np.cos(half)], axis=-1)
-
-
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """Rotation vector (..., 3) of unit quaternions (..., 4), taking the shortest rotation (angle ≤ π)."""
-    q = np.asarray(q, dtype=float)
-    q = np.where(q[..., 3:4] < 0.0, -q, q)
-    vec = q[..., :3]
-    s = _norm(vec)
-    angle = 2.0 * np.arctan2(s, q[..., 3:4])
-    small = s < 1e-12
-    scale = np.where(small, 2.0, angle / np.where(small, 1.0, s))
-    return vec * scale
-
-
-def quat_from_rpy(rpy: np.ndarray) -> np.ndarray:
-    """Quaternion of fixed-axis roll, pitch, yaw (rad; R = Rz(yaw) Ry(pitch) Rx(roll)), (..., 3) → (..., 4)."""
-    rpy = np.asarray(rpy, dtype=float)
-    cr, sr = np.cos(rpy[..., 0] / 2), np.sin(rpy[..., 0] / 2)
-    cp, sp = np.cos(rpy[..., 1] / 2), np.sin(rpy[..., 1] / 2)
-    cy, sy = np.cos(rpy[..., 2] / 2), np.sin(rpy[..., 2] / 2)
-    return np.stack(
-        [
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy,
-        ],
-        axis=-1,
-    )
+__all__ = [
+    "EndEffector",
+    "Workspace",
+    "pose_error",
+    "quat_conjugate",
+    "quat_from_rotvec",
+    "quat_from_rpy",
+    "quat_multiply",
+    "quat_to_rotvec",
+]
 
 
 def pose_error(x: np.ndarray, q: np.ndarray, goal: np.ndarray) -> np.ndarray:

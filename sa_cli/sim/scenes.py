@@ -33,6 +33,8 @@ from sa_cli.algorithms.perception.docking import (
     edge_candidates,
     nearest_boundary_point,
 )
+from sa_cli.algorithms.perception.geometry2d import convex_hull_2d
+from sa_cli.algorithms.rotations import quat_from_yaw, quat_multiply, quat_to_matrix
 from sa_cli.errors import SimulationError
 from sa_cli.sim.camera import CameraSpec, level_pose, look_at_pose, render
 
@@ -46,23 +48,8 @@ LABEL_FLOOR, LABEL_TABLE, LABEL_CHAIR, LABEL_OBSTACLE, LABEL_SETTING = 0, 1, 2, 
 
 
 def _q_yaw(yaw: float) -> list[float]:
-    return [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
-
-
-def _q_mul(a: Sequence[float], b: Sequence[float]) -> list[float]:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return [aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz]
-
-
-def _rot(q: Sequence[float]) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    """`quat_from_yaw` as a JSON-able list (scene descriptions are plain JSON)."""
+    return quat_from_yaw(yaw).tolist()
 
 
 def _box(half: Sequence[float], pos: Sequence[float] = (0, 0, 0), quat: Sequence[float] = (0, 0, 0, 1)) -> dict:
@@ -184,8 +171,8 @@ def add_scene_objects(client: int, scene: dict, roles: Sequence[str] = ("table",
 
 def part_geometry(body: dict, part: dict) -> tuple[np.ndarray, float, float]:
     """World footprint (convex polygon, CCW) and z-range of one part."""
-    rb, pb = _rot(body["orientation"]), np.asarray(body["position"])
-    rp, pp = _rot(part["orientation"]), np.asarray(part["position"])
+    rb, pb = quat_to_matrix(body["orientation"]), np.asarray(body["position"])
+    rp, pp = quat_to_matrix(part["orientation"]), np.asarray(part["position"])
     r = rb @ rp
     c = rb @ pp + pb
     if part["shape"] == "box":
@@ -202,8 +189,6 @@ def part_geometry(body: dict, part: dict) -> tuple[np.ndarray, float, float]:
         rad = part["radius"]
         pts = c + np.concatenate([np.stack([rad * np.cos(ang), rad * np.sin(ang), np.zeros_like(ang)], 1),
                                   [[0, 0, -rad], [0, 0, rad]]])
-    from sa_cli.algorithms.perception.segment import convex_hull_2d
-
     return convex_hull_2d(pts[:, :2]), float(pts[:, 2].min()), float(pts[:, 2].max())
 
 
@@ -685,7 +670,7 @@ def _object_body(k: int, primitive: str, rng: np.random.Generator, xy: np.ndarra
     elif primitive == "cylinder_lateral":
         r, h = float(rng.uniform(0.03, 0.045)), float(rng.uniform(0.10, 0.18))
         lay = [math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]  # axis along the body's y
-        quat = _q_mul(_q_yaw(yaw), lay)
+        quat = quat_multiply(quat_from_yaw(yaw), lay).tolist()
         body = _body(name, "object", label, [_cyl(r, h)], (xy[0], xy[1], table_h + r), yaw, color, mass=0.2, quat=quat)
         truth = {"primitive": "cylinder", "orientation": "lateral", "dimensions": {"radius": r, "height": h}}
         radius = 0.5 * float(np.hypot(h, 2 * r))

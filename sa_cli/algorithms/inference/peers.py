@@ -46,7 +46,8 @@ from sa_cli.algorithms.inference.config import (
     JavdaniConfig,
 )
 from sa_cli.algorithms.interfaces import project
-from sa_cli.algorithms.policy import PolicyConfig, autonomy_commands, quat_multiply, rotation_vector
+from sa_cli.algorithms.policy import PolicyConfig, autonomy_commands
+from sa_cli.algorithms.rotations import quat_from_rotvec, quat_multiply, rotation_vector
 from sa_cli.errors import ConfigError
 
 _CHUNK = 64  # time steps per vectorised block of the observation functions (bounds memory)
@@ -111,14 +112,6 @@ def quaternion_distance(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(rotation_vector(q_a, q_b), axis=-1)
 
 
-def _rotate(q: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
-    """q after turning at angular velocity ω (base frame) for dt: exp(ω dt) ⊗ q."""
-    ang = np.linalg.norm(omega, axis=-1, keepdims=True) * dt
-    axis = omega / np.where(ang > 0, np.linalg.norm(omega, axis=-1, keepdims=True), 1.0)
-    dq = np.concatenate([np.sin(ang / 2) * axis, np.cos(ang / 2)], axis=-1)
-    return quat_multiply(dq, q)
-
-
 def javdani_advantage(
     x: np.ndarray, q: np.ndarray, u_h: np.ndarray, goals: np.ndarray, jcfg: JavdaniConfig
 ) -> np.ndarray:
@@ -146,7 +139,7 @@ def javdani_advantage(
         lr, sr, cr = jcfg.rotation_linear, jcfg.rotation_switch, jcfg.rotation_constant
         q_hand, hand_known = _unit_quat(q)
         q_goal, goal_known = _unit_quat(goals[..., 3:7])
-        q_next = _rotate(q_hand, u_h[..., 3:], dt)
+        q_next = quat_multiply(quat_from_rotvec(u_h[..., 3:] * dt), q_hand)  # exp(ω dt) ⊗ q
         r_now = quaternion_distance(q_hand[..., None, :], q_goal)
         r_next = quaternion_distance(q_next[..., None, :], q_goal)
         rot = huber_step_cost(r_now, lr, sr, cr, dt) + huber_value(r_next, lr, sr, cr) - huber_value(r_now, lr, sr, cr)

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
+from sa_cli.algorithms.perception.cloud import voxel_downsample as cloud_voxel_downsample
 from sa_cli.algorithms.perception.descriptors import gpcsd, grsd
 from sa_cli.algorithms.perception.surface import FlannKdTree, estimate_normals, surface_variation_delta
 from sa_cli.errors import ConfigError
@@ -207,17 +208,9 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
         voxel: voxel edge (m).
 
     Returns:
-        (M, 3) centroids.
+        (M, 3) centroids (`cloud.voxel_downsample`, the package's one voxel grid, in float64).
     """
-    pts = np.asarray(points, dtype=np.float64)
-    if len(pts) == 0:
-        return pts.reshape(0, 3)
-    keys = np.floor(pts / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, pts)
-    return sums / counts[:, None]
+    return cloud_voxel_downsample(np.asarray(points, dtype=np.float64), voxel)[0]
 
 
 def object_features(
