@@ -96,7 +96,7 @@ def resolve_map(path: str | Path, topic_map: str | Path | TopicMap = AUTO) -> st
     if name is None:
         shown = ", ".join(names[:8]) + (f", ... ({len(names)} topics)" if len(names) > 8 else "")
         raise SchemaError(
-            f"no built-in topic map fits its topics ({shown or 'none'}); give --map sa|kinova|FILE.toml "
+            f"no built-in topic map fits its topics ({shown or 'none'}); give --map sa|kinova|harmonic|FILE.toml "
             "(docs/log-format.md)", path,
         )
     return name

@@ -31,8 +31,8 @@ FORMATS = ("mcap", "rosbag1", "rosbag2")
 
 def auto_map(topics: Sequence[str]) -> str | None:
     """The built-in map that fits a recording's topics: ``sa``, ``kinova``, ``harmonic`` or None."""
-    if "/sa/ee_pose" in topics:
-        return "sa"
+    if "/sa/ee_pose" in topics or "/sa/trial" in topics:  # /sa/trial: a study log missing a topic is
+        return "sa"  # still one, and the sa map names what it lacks
     if any(re.fullmatch(r"/[^/]+_driver/out/tool_pose", t) for t in topics):
         return "kinova"
     if "/robot_position" in topics and "/morsel" in topics:
