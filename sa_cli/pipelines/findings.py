@@ -30,8 +30,9 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import StatsError
-from sa_cli.stats.anova import rm_anova
 from sa_cli.stats.posthoc import pairwise_ttests, welch_ttest
+from sa_cli.study.analysis import test_cells
+from sa_cli.study.spec import DesignSpec
 
 #: Significance level of every "reproduced".
 ALPHA = 0.05
@@ -169,10 +170,10 @@ def _posthoc(part: pd.DataFrame, dv: str, within: str, levels: Sequence[str] | N
     d = part.dropna(subset=[dv])
     if levels is not None:
         d = d[d[within].isin(levels)]
-    aov = rm_anova(d, dv, within, "subject")
-    ph = pairwise_ttests(d, dv, within, "subject", padjust="bonferroni")
+    tested = test_cells(d, dv, DesignSpec(subject="subject", within=(within,)), "bonferroni")
+    aov = tested.anova
     means = d.groupby(within, observed=True)[dv].mean()
-    return _PostHoc(omnibus_p(aov), int(aov.iloc[0]["n_subjects"]), ph, means)
+    return _PostHoc(omnibus_p(aov), int(aov.iloc[0]["n_subjects"]), tested.posthoc[0], means)
 
 
 def _groups(df: pd.DataFrame, cols: list[str]) -> list[tuple[dict, pd.DataFrame]]:

@@ -21,22 +21,31 @@ from sa_cli.errors import SchemaError, StatsError
 from sa_cli.outputs import check_writable, require_complete, write_json, write_table
 from sa_cli.pipelines.findings import ALPHA, CLAIMS, FINDING_COLUMNS, check_findings, omnibus_p
 from sa_cli.pipelines.fit_beta import compare_test
-from sa_cli.stats.anova import anova_by
 from sa_cli.stats.metrics import (
     CONFIDENCE_THRESHOLD,
+    METRIC_COLUMNS,
     N_BINS,
     assistance_label,
-    assistance_means,
     binned_metrics,
+    inference_mask,
     load_run,
-    subject_means,
     trial_metrics,
 )
-from sa_cli.stats.posthoc import pairwise_ttests, welch_ttest
+from sa_cli.stats.posthoc import welch_ttest
 from sa_cli.stats.subjective import likert_summary, likert_wilcoxon
+from sa_cli.study.analysis import aggregate_cells, test_cells
+from sa_cli.study.spec import DesignSpec
 
 SCENARIO = ["group", "interface", "change_of_intent"]
+ASSIST_SCENARIO = ["group", "interface"]
 METHOD_ORDER = ["amnesic", "memory", "rbii1", "rbii2"]
+#: The chapter-6 designs in the terms of a study description (`sa_cli.study`): the inference measures with
+#: the method within subject, the assistance measures with teleop / RBII-1 / RBII-2 within subject; each
+#: analysed per scenario (``by``). The same aggregation and tests as `sa study analyze`.
+INFERENCE_DESIGN = DesignSpec(subject="subject", within=("method",))
+ASSIST_DESIGN = DesignSpec(subject="subject", within=("assistance",))
+#: The Fig 6.10 measures of every trial (subject × assistance means).
+ASSIST_METRICS = ["completion_time_s", "mode_switches", "path_length_m", "time_assisted_s"]
 
 #: The dissertation's chapter-6 claims checked on every summarized run (id, text): see
 #: `sa_cli.pipelines.findings.CLAIMS` for their scopes and sources.
@@ -158,8 +167,8 @@ def summarize_run(
     say("metrics")
     tm = trial_metrics(trials, predictions, threshold, **stages)
     bm = binned_metrics(trials, predictions, n_bins, threshold, **stages)
-    sm = subject_means(tm, **stages)
-    am = assistance_means(trials, exclude_stages=(scfg.beta_stage,))
+    sm = inference_cells(tm, scfg.inference_stages, scfg.beta_stage)
+    am = assistance_cells(trials, exclude_stages=(scfg.beta_stage,))
     metrics = {"trial_metrics": tm, "binned_metrics": bm, "subject_means": sm, "assistance_means": am}
     inference_reason = assistance_reason = ""
     if sm.empty:
@@ -262,39 +271,48 @@ def _with_omnibus(ph: pd.DataFrame, aov: pd.DataFrame, keys: list[str]) -> pd.Da
     return out
 
 
-def _scenario_posthoc(d: pd.DataFrame, keys: list[str], dv: str, within: str, posthoc: str) -> list[pd.DataFrame]:
-    posts = []
-    for key, part in d.dropna(subset=[dv]).groupby(keys, observed=True, sort=True):
-        key = key if isinstance(key, tuple) else (key,)
-        if part[within].nunique() < 2:
-            continue
-        try:
-            ph = pairwise_ttests(part, dv, within, "subject", padjust=posthoc)  # type: ignore[arg-type]
-        except StatsError:
-            continue
-        for col, val in zip(keys, key, strict=True):
-            ph[col] = val
-        posts.append(ph.assign(dv=dv))
-    return posts
+def inference_cells(trial_table: pd.DataFrame, inference_stages: Sequence[str] = ("teleop",),
+                    beta_stage: str = "training") -> pd.DataFrame:
+    """``metrics/subject_means``: one row per subject × scenario × method, means over the inference trials
+    (:func:`sa_cli.stats.metrics.inference_mask`), by the study analysis's :func:`aggregate_cells`."""
+    t = trial_table[inference_mask(trial_table["stage"], inference_stages, beta_stage)]
+    return aggregate_cells(t, METRIC_COLUMNS, INFERENCE_DESIGN, by=SCENARIO)
+
+
+def assistance_cells(trials: pd.DataFrame, exclude_stages: Sequence[str] = ("training",)) -> pd.DataFrame:
+    """``metrics/assistance_means``: one row per subject × group × interface × assistance (teleop / rbii1 /
+    rbii2) of the Fig 6.10 measures, by the study analysis's :func:`aggregate_cells`."""
+    t = trials[~trials["stage"].isin(list(exclude_stages))].copy()
+    t["assistance"] = assistance_label(t["stage"], t["assistance"])
+    return aggregate_cells(t, ASSIST_METRICS, ASSIST_DESIGN, by=ASSIST_SCENARIO)
+
+
+def _scenario_tests(d: pd.DataFrame, dv: str, design: DesignSpec, keys: list[str], posthoc: str,
+                    failures: list[str], label: str = "") -> tuple[pd.DataFrame, list[pd.DataFrame]]:
+    """The study analysis's :func:`test_cells` per scenario; the post-hoc rows carry their omnibus p."""
+    tested = test_cells(d, dv, design, posthoc, by=keys, posthoc=not design.between)
+    failures += [f"{label}{dv} {dict(zip(keys, k, strict=True))}: {m}" if not label else f"{label}{dv}: {m}"
+                 for k, m in tested.failures]
+    table = tested.anova.assign(dv=dv)
+    return table, [_with_omnibus(ph.assign(dv=dv), table, keys) for ph in tested.posthoc]
 
 
 def _inference_stats(sm: pd.DataFrame, posthoc: str, failures: list[str]) -> dict[str, pd.DataFrame]:
     """Per-scenario RM ANOVA (method within subject) + post-hoc, for both inference measures."""
     anovas, posts, mixed = [], [], []
+    mixed_design = DesignSpec(subject="subject", within=("method",), between=("interface",))
     for dv in ("pct_correct_confident", "mean_logloss"):
         d = sm.dropna(subset=[dv]) if dv == "mean_logloss" else sm
         if d.empty or d["method"].nunique() < 2:
             failures.append(f"{dv}: fewer than two methods with values")
             continue
-        table, fails = anova_by(d, SCENARIO, dv, "method", "subject")
-        failures += [f"{dv} {dict(zip(SCENARIO, k, strict=True))}: {m}" for k, m in fails]
-        table = table.assign(dv=dv)
+        table, ph = _scenario_tests(d, dv, INFERENCE_DESIGN, SCENARIO, posthoc, failures)
         anovas.append(table)
-        posts += [_with_omnibus(ph, table, SCENARIO) for ph in _scenario_posthoc(d, SCENARIO, dv, "method", posthoc)]
+        posts += ph
         if d["interface"].nunique() >= 2:
-            table, fails = anova_by(d, ["group", "change_of_intent"], dv, "method", "subject", between="interface")
-            failures += [f"mixed {dv}: {m}" for _, m in fails]
-            mixed.append(table.assign(dv=dv))
+            table, _ = _scenario_tests(d, dv, mixed_design, ["group", "change_of_intent"], posthoc, failures,
+                                       label="mixed ")
+            mixed.append(table)
     out = {}
     if anovas:
         out["inference_anova"] = _front(pd.concat(anovas, ignore_index=True))
@@ -308,13 +326,10 @@ def _inference_stats(sm: pd.DataFrame, posthoc: str, failures: list[str]) -> dic
 def _assistance_stats(am: pd.DataFrame, posthoc: str, failures: list[str]) -> dict[str, pd.DataFrame]:
     """Teleop vs RBII-1 vs RBII-2 (within subject) per group × interface: completion time, mode switches."""
     anovas, posts = [], []
-    keys = ["group", "interface"]
     for dv in ("completion_time_s", "mode_switches"):
-        table, fails = anova_by(am, keys, dv, "assistance", "subject")
-        failures += [f"{dv} {dict(zip(keys, k, strict=True))}: {m}" for k, m in fails]
-        table = table.assign(dv=dv)
+        table, ph = _scenario_tests(am, dv, ASSIST_DESIGN, ASSIST_SCENARIO, posthoc, failures)
         anovas.append(table)
-        posts += [_with_omnibus(ph, table, keys) for ph in _scenario_posthoc(am, keys, dv, "assistance", posthoc)]
+        posts += ph
     out = {}
     if anovas:
         out["assistance_anova"] = _front(pd.concat(anovas, ignore_index=True))

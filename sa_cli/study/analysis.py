@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import StatsError
-from sa_cli.stats.anova import StatsWarning, rm_anova
+from sa_cli.stats.anova import StatsWarning, anova_by, rm_anova
 from sa_cli.stats.descriptives import describe_values
-from sa_cli.stats.posthoc import pairwise_ttests_wide
+from sa_cli.stats.posthoc import pairwise_ttests, pairwise_ttests_wide
 from sa_cli.stats.subjective import friedman_wide, pairwise_wilcoxon_wide
 from sa_cli.study.spec import DesignSpec, TestsSpec
 
@@ -78,18 +78,73 @@ def with_levels(data: pd.DataFrame, design: DesignSpec) -> pd.DataFrame:
     return out
 
 
-def aggregate_cells(trials: pd.DataFrame, metrics: Sequence[str], design: DesignSpec) -> pd.DataFrame:
+def aggregate_cells(trials: pd.DataFrame, metrics: Sequence[str], design: DesignSpec,
+                    by: Sequence[str] = ()) -> pd.DataFrame:
     """One row per subject × cell: the ``design.aggregate`` of each metric over the cell's trials.
 
     The cell is the design's within factors (with the block when ``block_as = "factor"``) and the between
     factor; blocks and trials are otherwise averaged together. NaN trials are left out of each metric;
-    ``n_trials`` counts every trial of the cell.
+    ``n_trials`` counts every trial of the cell. ``by`` names scenario columns kept as separate cells (the
+    chapter-6 analysis: group, interface, change of intent), after the subject.
     """
-    keys = [design.subject, *design.between, *design.test_within]
+    keys = [design.subject, *by, *design.between, *design.test_within]
     g = trials.groupby(keys, observed=True, sort=True)
     agg = g[list(metrics)].agg(design.aggregate)
     agg.insert(0, "n_trials", g.size())
     return agg.reset_index()
+
+
+@dataclass
+class CellTests:
+    """The tests of one metric on subject × cell aggregates, per scenario (:func:`test_cells`)."""
+
+    anova: pd.DataFrame  # the ``by`` columns, then :data:`sa_cli.stats.anova.ANOVA_COLUMNS`
+    posthoc: list[pd.DataFrame]  # per scenario: the ``by`` columns appended to the pairwise t-tests
+    failures: list[tuple[tuple, str]]  # (scenario key, why its ANOVA could not run)
+
+
+def test_cells(cells: pd.DataFrame, metric: str, design: DesignSpec, padjust: str = "holm",
+               by: Sequence[str] = (), posthoc: bool = True) -> CellTests:
+    """Repeated-measures (or mixed) ANOVA and paired post-hoc t-tests of ``metric`` per scenario.
+
+    The one home of "subject × cell aggregates → tests" shared by `sa study analyze` (``by`` empty) and
+    `sa stats summarize` (``by`` = the chapter-6 scenario columns). With ``by`` empty a failing test raises;
+    otherwise a scenario whose ANOVA fails is listed in ``failures`` and one whose post-hoc tests fail
+    (fewer than two levels or complete subjects) has no post-hoc table.
+
+    Args:
+        cells: one row per subject × cell (:func:`aggregate_cells`).
+        metric: the column tested.
+        design: subject, within factors (one or two), between factor (at most one).
+        padjust: ``holm``, ``bonferroni`` or ``none`` over the pairs of the first within factor.
+        by: scenario columns analysed separately.
+        posthoc: whether to run the pairwise t-tests (first within factor; one within factor only).
+
+    Raises:
+        StatsError: ``by`` empty and the ANOVA or the post-hoc tests cannot run.
+    """
+    within = design.test_within if len(design.test_within) > 1 else design.test_within[0]
+    between = design.between[0] if design.between else None
+    by = list(by)
+    table, failures = anova_by(cells, by, metric, within, design.subject, between)
+    posts: list[pd.DataFrame] = []
+    if posthoc and isinstance(within, str):
+        d = cells.dropna(subset=[metric])
+        parts = d.groupby(by, observed=True, sort=True) if by else [((), d)]
+        for key, part in parts:
+            key = key if isinstance(key, tuple) else (key,)
+            if by and part[within].nunique() < 2:
+                continue
+            try:
+                ph = pairwise_ttests(part, metric, within, design.subject, padjust=padjust)  # type: ignore[arg-type]
+            except StatsError:
+                if not by:
+                    raise
+                continue
+            for col, val in zip(by, key, strict=True):
+                ph[col] = val
+            posts.append(ph)
+    return CellTests(table, posts, failures)
 
 
 def _pooled(trials: pd.DataFrame, metric: str, groups: dict[Any, np.ndarray]) -> dict[str, dict[str, float]]:
@@ -165,8 +220,8 @@ def analyze_metric(prep: _Prepared, metric: str, design: DesignSpec, tests: Test
             res.anova = _run("mixed model", rm_anova, notes, prep.data, metric,
                              test_within if len(test_within) > 1 else first, subject, between, model="mixedlm")
         else:
-            res.anova = _run("ANOVA", rm_anova, notes, cells, metric,
-                             test_within if len(test_within) > 1 else first, subject, between)
+            tested = _run("ANOVA", test_cells, notes, cells, metric, design, posthoc=False)
+            res.anova = None if tested is None else tested.anova
         if res.anova is not None:
             removed = res.anova.attrs.get("removed_subjects") or [
                 s for s in str(res.anova["removed_subjects"].iloc[0]).split(",") if s]
