@@ -14,204 +14,30 @@ Conventions:
     goals    (G, 7)  candidate goal poses: position (3) + quaternion (x, y, z, w).
     true_goal (N,)   index into `goals` of the intended goal at each step (-1 when unknown);
                      piecewise when the participant pressed the goal-change button.
+
+The definitions live in the leaf module `sa_cli.data` (no reader/writer stack); this module re-exports them.
 """
 
-from __future__ import annotations
+from sa_cli.data import (
+    GROUPS,
+    INTERFACES,
+    SCHEMA_VERSION,
+    STAGES,
+    GoalChange,
+    HumanPrediction,
+    Trial,
+    TrialEvent,
+    TrialInfo,
+)
 
-from dataclasses import dataclass, field, replace
-from typing import Any
-
-import numpy as np
-
-from sa_cli.errors import SchemaError
-
-GROUPS = ("uninjured", "end_user")
-INTERFACES = ("joystick3", "joystick2", "snp", "headarray", "bmi")
-STAGES = ("training", "teleop", "shared")
-SCHEMA_VERSION = 1
-
-
-@dataclass(frozen=True)
-class TrialInfo:
-    """Trial metadata, as carried by `/sa/trial` (`sa_msgs/msg/TrialInfo`)."""
-
-    study: str = ""
-    subject: str = ""
-    group: str = "uninjured"
-    interface: str = "joystick3"
-    task: str = ""
-    trial: int = 0
-    stage: str = "teleop"
-    assistance: str = "none"
-    change_of_intent: bool = False
-    goal_names: tuple[str, ...] = ()
-    initial_goal: str = ""
-    schema_version: int = SCHEMA_VERSION
-
-
-@dataclass(frozen=True)
-class TrialEvent:
-    """A `/sa/event` message: kind is `start`, `goal_reached`, `grasp_closed`, `end` (or a BMI segment)."""
-
-    t: float
-    kind: str
-    goal: str = ""
-
-
-@dataclass(frozen=True)
-class GoalChange:
-    """A `/sa/goal_change` press: the participant's intent changed from one goal to another at `t`."""
-
-    t: float
-    from_goal: str
-    to_goal: str
-
-
-@dataclass(frozen=True)
-class HumanPrediction:
-    """A `/sa/human_prediction` message: an observer's guess at `t` (empty goal = "not sure")."""
-
-    t: float
-    observer: str
-    goal: str
-
-
-def _ro(a: np.ndarray | None, dtype: Any = float) -> np.ndarray | None:
-    if a is None:
-        return None
-    out = np.array(a, dtype=dtype, copy=True)
-    out.setflags(write=False)
-    return out
-
-
-@dataclass(frozen=True, eq=False)
-class Trial:
-    """One trial on the analysis clock. Build with `Trial.create` (which validates and freezes arrays)."""
-
-    info: TrialInfo
-    trial_id: str
-    source: str
-    start_ns: int
-    t: np.ndarray
-    x: np.ndarray
-    q: np.ndarray
-    u_h: np.ndarray
-    gripper: np.ndarray
-    mode: np.ndarray
-    goals: np.ndarray
-    goal_names: tuple[str, ...]
-    true_goal: np.ndarray
-    # Optional recorded streams (None when not recorded).
-    alpha: np.ndarray | None = None  # (N,) online blending weight
-    confidence: np.ndarray | None = None  # (N,) online confidence
-    predicted_goal: np.ndarray | None = None  # (N,) int, online g*
-    belief: np.ndarray | None = None  # (N, G) online belief
-    u_r: np.ndarray | None = None  # (N, 6) autonomy command toward g*
-    u_robot: np.ndarray | None = None  # (N, 6) executed (blended) command
-    joints: np.ndarray | None = None  # (N, J) joint positions, rad
-    joint_names: tuple[str, ...] = ()
-    raw_axes: np.ndarray | None = None  # (N, A) raw interface axes (/sa/interface/raw)
-    raw_buttons: np.ndarray | None = None  # (N, K) raw interface buttons
-    body: np.ndarray | None = None  # (N, 8) BMI body signals
-    mode_names: tuple[str, ...] = ()
-    events: tuple[TrialEvent, ...] = ()
-    goal_changes: tuple[GoalChange, ...] = ()
-    human_predictions: tuple[HumanPrediction, ...] = ()
-    extra: dict[str, Any] = field(default_factory=dict)
-    success: bool | None = None  # the recording's own task-success flag (HARMONIC goal_success), if any
-
-    @classmethod
-    def create(cls, **kwargs: Any) -> Trial:
-        """Build a trial, copying arrays to read-only numpy arrays of the right dtype, then validate."""
-        int_fields = {"mode", "true_goal", "predicted_goal"}
-        array_fields = {
-            "t", "x", "q", "u_h", "gripper", "mode", "goals", "true_goal", "alpha", "confidence",
-            "predicted_goal", "belief", "u_r", "u_robot", "joints", "raw_axes", "raw_buttons", "body",
-        }
-        for name in array_fields & set(kwargs):
-            kwargs[name] = _ro(kwargs[name], np.int64 if name in int_fields else float)
-        for name in ("goal_names", "joint_names", "mode_names", "events", "goal_changes", "human_predictions"):
-            if name in kwargs:
-                kwargs[name] = tuple(kwargs[name])
-        trial = cls(**kwargs)
-        trial.validate()
-        return trial
-
-    @property
-    def n_steps(self) -> int:
-        return int(self.t.shape[0])
-
-    @property
-    def n_goals(self) -> int:
-        return int(self.goals.shape[0])
-
-    @property
-    def duration(self) -> float:
-        return float(self.t[-1] - self.t[0]) if self.n_steps else 0.0
-
-    def with_(self, **changes: Any) -> Trial:
-        """A copy with some fields replaced (validated again)."""
-        return Trial.create(**{**self.__dict__, **changes})
-
-    def validate(self) -> None:
-        """Check shapes and values.
-
-        Raises:
-            SchemaError: naming the trial's source and the inconsistent field.
-        """
-        n, g = self.t.shape[0], self.goals.shape[0] if self.goals.ndim == 2 else -1
-
-        def bad(msg: str) -> SchemaError:
-            return SchemaError(f"trial {self.trial_id}: {msg}", self.source or None)
-
-        if self.t.ndim != 1:
-            raise bad("t must be 1-D")
-        if n and np.any(np.diff(self.t) <= 0):
-            raise bad("t must be strictly increasing")
-        shapes = {"x": (n, 3), "q": (n, 4), "u_h": (n, 6), "gripper": (n,), "mode": (n,), "true_goal": (n,)}
-        for name, shape in shapes.items():
-            if getattr(self, name).shape != shape:
-                raise bad(f"{name} has shape {getattr(self, name).shape}, expected {shape}")
-        if self.goals.ndim != 2 or self.goals.shape[1] != 7:
-            raise bad(f"goals has shape {self.goals.shape}, expected (G, 7)")
-        if len(self.goal_names) != g:
-            raise bad(f"{len(self.goal_names)} goal names for {g} goals")
-        if n and (self.true_goal.min() < -1 or self.true_goal.max() >= g):
-            raise bad("true_goal indexes outside the goal set")
-        optional = {
-            "alpha": (n,), "confidence": (n,), "predicted_goal": (n,), "belief": (n, g),
-            "u_r": (n, 6), "u_robot": (n, 6),
-        }
-        for name, shape in optional.items():
-            value = getattr(self, name)
-            if value is not None and value.shape != shape:
-                raise bad(f"{name} has shape {value.shape}, expected {shape}")
-        for name in ("joints", "raw_axes", "raw_buttons", "body"):
-            value = getattr(self, name)
-            if value is not None and (value.ndim != 2 or value.shape[0] != n):
-                raise bad(f"{name} has shape {value.shape}, expected ({n}, k)")
-        if self.joints is not None and self.joint_names and len(self.joint_names) != self.joints.shape[1]:
-            raise bad("joint_names do not match joints")
-
-    def equals(self, other: Trial, atol: float = 1e-9) -> bool:
-        """Arrays equal to `atol`, metadata exactly (used by round-trip tests)."""
-        return not self.differences(other, atol)
-
-    def differences(self, other: Trial, atol: float = 1e-9) -> list[str]:
-        """Names of the fields in which two trials differ (arrays compared to `atol`)."""
-        out = []
-        for name in self.__dataclass_fields__:
-            a, b = getattr(self, name), getattr(other, name)
-            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-                if a is None or b is None or a.shape != b.shape or not np.allclose(a, b, atol=atol, rtol=0):
-                    out.append(name)
-            elif name in ("source", "extra"):
-                continue
-            elif isinstance(a, tuple) and a and isinstance(a[0], (TrialEvent, GoalChange, HumanPrediction)):
-                if len(a) != len(b) or any(
-                    abs(x.t - y.t) > atol or replace(x, t=0) != replace(y, t=0) for x, y in zip(a, b, strict=True)
-                ):
-                    out.append(name)
-            elif a != b:
-                out.append(name)
-        return out
+__all__ = [
+    "GROUPS",
+    "INTERFACES",
+    "SCHEMA_VERSION",
+    "STAGES",
+    "GoalChange",
+    "HumanPrediction",
+    "Trial",
+    "TrialEvent",
+    "TrialInfo",
+]

@@ -8,97 +8,14 @@ is level (DESIGN §5.2).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from scipy.spatial import cKDTree
+
+from sa_cli.data import Cloud  # the container lives in the leaf module; re-exported here
 
 #: Median point distance above which a cloud is taken to be in millimetres (no indoor RGB-D or
 #: laser scene of a table-top or a room has a median range over 20 m; in millimetres it is > 200).
 MM_MEDIAN_RANGE = 20.0
-
-
-@dataclass(frozen=True)
-class Cloud:
-    """A point cloud with optional per-point colour and labels.
-
-    Attributes:
-        xyz: (N, 3) float64 finite points, metres.
-        rgb: (N, 3) uint8 colours or None.
-        label: (N,) int64 labels (e.g. mOSD ground truth) or None.
-        fields: other per-point fields kept from the file (name -> (N,) or (N, k) array).
-        original_index: (N,) int64 index of each point in the source (row-major for organized
-            clouds), so results can be reported against the file's point order.
-        shape: (height, width) of an organized cloud, else None.
-        n_source: number of points in the source, NaNs included.
-        nan_dropped: how many source points were dropped because a coordinate was not finite.
-        units: "m" (after any conversion) — see `scale_applied`.
-        scale_applied: factor applied to the source coordinates (0.001 when millimetres were detected).
-        source: where the cloud came from (path, path#topic[index]), for messages.
-        frame_id: frame of the coordinates ("" when unknown).
-        meta: arrays of the source that are not per-point (e.g. an NPZ's ``world_from_camera``).
-    """
-
-    xyz: np.ndarray
-    rgb: np.ndarray | None = None
-    label: np.ndarray | None = None
-    fields: dict[str, np.ndarray] = field(default_factory=dict)
-    original_index: np.ndarray | None = None
-    shape: tuple[int, int] | None = None
-    n_source: int = 0
-    nan_dropped: int = 0
-    units: str = "m"
-    scale_applied: float = 1.0
-    source: str = ""
-    frame_id: str = ""
-    meta: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.xyz.shape[0])
-
-    @property
-    def organized(self) -> bool:
-        """True when the source was an organized (height > 1) cloud."""
-        return self.shape is not None and self.shape[0] > 1
-
-    def grid(self, values: np.ndarray, fill: float = np.nan) -> np.ndarray:
-        """Scatter per-point `values` back onto the organized (height, width) grid.
-
-        Args:
-            values: (N,) or (N, k) array aligned with `xyz`.
-            fill: value of the grid cells whose source point was dropped.
-
-        Returns:
-            (height, width[, k]) array.
-
-        Raises:
-            ValueError: the cloud is not organized.
-        """
-        if self.shape is None or self.original_index is None:
-            raise ValueError("cloud is not organized")
-        values = np.asarray(values)
-        out = np.full((self.shape[0] * self.shape[1], *values.shape[1:]), fill, dtype=np.result_type(values, fill))
-        out[self.original_index] = values
-        return out.reshape(*self.shape, *values.shape[1:])
-
-    def subset(self, indices: np.ndarray) -> Cloud:
-        """A new Cloud holding only `indices` (bookkeeping fields follow)."""
-        idx = np.asarray(indices, dtype=np.int64)
-        return Cloud(
-            xyz=self.xyz[idx],
-            rgb=None if self.rgb is None else self.rgb[idx],
-            label=None if self.label is None else self.label[idx],
-            fields={k: v[idx] for k, v in self.fields.items()},
-            original_index=None if self.original_index is None else self.original_index[idx],
-            shape=None,
-            n_source=self.n_source,
-            nan_dropped=self.nan_dropped,
-            units=self.units,
-            scale_applied=self.scale_applied,
-            source=self.source,
-            frame_id=self.frame_id,
-            meta=self.meta,
-        )
 
 
 def camera_pose_from_transform(world_from_camera: np.ndarray) -> tuple[float, np.ndarray]:
