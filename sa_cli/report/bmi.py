@@ -4,23 +4,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
-
-from sa_cli.outputs import atomic_path  # noqa: E402
+from sa_cli.report.figures import save_figure
 
 BOWL_COLOURS = {"bowl_left": "#1f77b4", "bowl_centre": "#2ca02c", "bowl_right": "#d62728"}
 
 
 def end_positions_figure(trials: pd.DataFrame, bowls: dict[str, list[float]], radius_m: float = 0.05) -> Figure:
     """Fig 7.7: top view of where the cup was poured in each trial, per target bowl (x, y in cm)."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig = Figure(figsize=(6, 4.5))
+    ax = fig.subplots()
     for name, centre in bowls.items():
         colour = BOWL_COLOURS.get(name, "grey")
         ax.add_patch(Circle((centre[1] * 100, centre[0] * 100), radius_m * 100, fill=False, ls="--", color=colour))
@@ -42,7 +39,8 @@ def end_positions_figure(trials: pd.DataFrame, bowls: dict[str, list[float]], ra
 
 def jerk_figure(participants: pd.DataFrame) -> Figure:
     """Fig 7.8: jerk index per participant, mean ± sd over trials."""
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     x = np.arange(len(participants))
     colours = ["#ff7f0e" if g == "end_user" else "#1f77b4" for g in participants["group"]]
     ax.bar(x, participants["jerk_mean"], yerr=participants["jerk_sd"].fillna(0.0), color=colours, capsize=3)
@@ -54,24 +52,12 @@ def jerk_figure(participants: pd.DataFrame) -> Figure:
     return fig
 
 
-def save_figure(fig: Figure, stem: Path, force: bool = False) -> list[Path]:
-    """Write `stem`.png and `stem`.svg atomically; returns both paths."""
-    paths = []
-    for suffix in (".png", ".svg"):
-        path = stem.with_suffix(suffix)
-        with atomic_path(path, force) as tmp:
-            fig.savefig(tmp, dpi=120, format=suffix[1:])
-        paths.append(path)
-    plt.close(fig)
-    return paths
-
-
 def write_bmi_figures(
     trials: pd.DataFrame, participants: pd.DataFrame, bowls: dict[str, list[float]], out_dir: Path, force: bool = False
 ) -> list[Path]:
-    """Write Fig 7.7 and 7.8 as PNG and SVG under `out_dir`."""
+    """Write Fig 7.7 and 7.8 as PNG and SVG under `out_dir` (`figures.save_figure`: byte-reproducible)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     return [
-        *save_figure(end_positions_figure(trials, bowls), out_dir / "fig7_7_end_positions", force),
-        *save_figure(jerk_figure(participants), out_dir / "fig7_8_jerk_index", force),
+        *save_figure(end_positions_figure(trials, bowls), out_dir, "fig7_7_end_positions", force),
+        *save_figure(jerk_figure(participants), out_dir, "fig7_8_jerk_index", force),
     ]
