@@ -168,7 +168,9 @@ def build_report(
     res.findings = stats.get("findings")
     manifest = _manifest(run)
     bmi = _bmi_section(run / "bmi")
-    write_text(report_path, _html(run, trials, figs, stats, manifest, example_html, res, bmi), force=force)
+    say("results")
+    results = results_section(run, trials, tables["trial_metrics"])
+    write_text(report_path, _html(run, trials, figs, stats, manifest, example_html, res, bmi, results), force=force)
     return res
 
 
@@ -198,6 +200,78 @@ def _bmi_section(bmi_dir: Path) -> str:
     if groups is not None and len(groups):
         parts.append("<h3>Group comparison</h3><p class='note'>Test: Welch t-test on participant means.</p>"
                      + _table_html(groups))
+    return "\n".join(parts)
+
+
+#: The chapter-6 results: (title, metrics, within factor, scenario columns, unit per metric).
+RESULT_BLOCKS = [
+    ("Inference: correct & confident (stage-one teleoperation trials)", ["pct_correct_confident"], "method",
+     ["group", "interface", "change_of_intent"], {"pct_correct_confident": "% of steps"}),
+    ("Inference: mean log-loss (probabilistic methods)", ["mean_logloss"], "method",
+     ["group", "interface", "change_of_intent"], {"mean_logloss": "nats"}),
+    ("Teleoperation vs shared autonomy (Fig 6.10)", ["completion_time_s", "mode_switches"], "assistance",
+     ["group", "interface"], {"completion_time_s": "s", "mode_switches": ""}),
+]
+
+
+def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame | None) -> str:
+    """The results section of the chapter-6 report: per scenario and measure the descriptives of the subject
+    means (n, M, SD, 95 % CI, Mdn, IQR), the RM ANOVA and Friedman test as APA lines and the post-hoc table —
+    computed by the study analysis (:func:`sa_cli.study.analysis.analyze_table`, the same aggregation and
+    tests as RUN/stats) and formatted by :mod:`sa_cli.report.results` (as `sa study analyze`'s report)."""
+    from sa_cli.report.results import metric_section
+    from sa_cli.stats.metrics import BETA_STAGE, assistance_label, inference_mask
+    from sa_cli.study.analysis import analyze_table
+    from sa_cli.study.spec import DesignSpec, TestsSpec
+
+    summary: dict = {}
+    if (run / "stats" / "summary.json").exists():
+        try:
+            summary = json.loads((run / "stats" / "summary.json").read_text())
+        except ValueError:
+            summary = {}
+    conf = summary.get("stats", {})
+    stages = conf.get("inference_stages", ["teleop"])
+    beta_stage = conf.get("beta_stage", BETA_STAGE)
+    posthoc = summary.get("posthoc", "bonferroni")
+    tests = TestsSpec(posthoc=posthoc if posthoc in ("holm", "bonferroni", "none") else "bonferroni")
+    sources: dict[str, pd.DataFrame] = {}
+    if trial_table is not None and len(trial_table):
+        inf = trial_table[inference_mask(trial_table["stage"], stages, beta_stage)]
+        sources["method"] = inf
+    shared = trials[trials["stage"].astype(str) != beta_stage].copy()
+    shared["assistance"] = assistance_label(shared["stage"], shared["assistance"])
+    sources["assistance"] = shared
+    e = html.escape
+    parts = ["<h2 id='results'>Results</h2>",
+             f"<p class='note'>Per scenario: subject means of the trials (n = subjects), the one-factor "
+             f"repeated-measures ANOVA (Greenhouse–Geisser ε; the corrected p applies when Mauchly's test rejects "
+             f"sphericity), Friedman, and {e(tests.posthoc)}-corrected paired t-tests with Wilcoxon signed-rank "
+             f"beside them. Inference trials: stages {e(', '.join(map(str, stages)))} (never {e(beta_stage)}); "
+             "the same aggregation and tests as the tables under Statistics.</p>"]
+    for title, metrics, factor, by, units in RESULT_BLOCKS:
+        data = sources.get(factor)
+        if data is None or data.empty or data[factor].nunique() < 2:
+            continue
+        data = data.dropna(subset=metrics, how="all")
+        parts.append(f"<h3>{e(title)}</h3>")
+        design = DesignSpec(subject="subject", within=(factor,))
+        for key, part in data.groupby(by, observed=True, sort=True):
+            key = key if isinstance(key, tuple) else (key,)
+            scen = dict(zip(by, key, strict=True))
+            label = " · ".join(
+                ("change" if v else "no change") if k == "change_of_intent" else str(v) for k, v in scen.items())
+            if part[factor].nunique() < 2:
+                continue
+            try:
+                result = analyze_table(part, metrics, design, tests)
+            except SaError as exc:
+                parts.append(f"<p class='note'>{e(label)}: {e(exc.message)}</p>")
+                continue
+            for m, r in result.metrics.items():
+                r.name = f"{m} — {label}"
+                parts.append(metric_section(r, factor, [], units.get(m, ""), aggregate="mean",
+                                            posthoc=tests.posthoc))
     return "\n".join(parts)
 
 
@@ -397,11 +471,12 @@ table.findings th,table.findings td{text-align:left}table.findings td:nth-child(
 .nt{background:#eee}figure{margin:1em 0}figure img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.85em;color:#555}.note{font-size:.85em;color:#666}
 pre{background:#f7f7f7;padding:.8em;overflow:auto;font-size:.75em;max-height:30em}
+p.apa{font-family:Georgia,serif;margin:.3em 0 .3em 1em}.warn{background:#fff5d6;padding:.3em .6em;font-size:.85em}
 """
 
 
 def _html(run: Path, trials: pd.DataFrame, figs: dict[str, str], stats: dict[str, pd.DataFrame], manifest: dict,
-          examples: list[tuple[str, list[str]]], res: ReportResult, bmi: str = "") -> str:
+          examples: list[tuple[str, list[str]]], res: ReportResult, bmi: str = "", results: str = "") -> str:
     e = html.escape
     name = f"{run.resolve().parent.name}/{run.name}"
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>sa report — {e(name)}</title>"
@@ -413,7 +488,8 @@ def _html(run: Path, trials: pd.DataFrame, figs: dict[str, str], stats: dict[str
              "Inference statistics per scenario (group × interface × change of intent) on subject means over the "
              "stage-one teleoperation trials (<code>[stats] inference_stages</code>; never the β-training trials); "
              "assistance statistics on teleop vs shared-autonomy trials; the tests are named with every table.</p>",
-             "<nav><a href='#findings'>Findings</a> · <a href='#figures'>Figures</a> · "
+             "<nav><a href='#findings'>Findings</a> · <a href='#results'>Results</a> · "
+             "<a href='#figures'>Figures</a> · "
              "<a href='#examples'>Example trials</a> · <a href='#stats'>Statistics</a> · "
              "<a href='#manifest'>Manifest</a></nav>"]
     findings = stats.get("findings")
@@ -443,6 +519,8 @@ def _html(run: Path, trials: pd.DataFrame, figs: dict[str, str], stats: dict[str
                      "p when a claim compares several pairs); a post-hoc result counts only when its repeated-"
                      "measures ANOVA (omnibus p) is significant; a claim the source makes without a test is "
                      "checked as a direction (no p); direction only = same direction, not significant.</p>")
+    if results:
+        parts.append(results)
     parts.append("<h2 id='figures'>Figures</h2>")
     for name, caption in CAPTIONS.items():
         if name in figs:
