@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from sa_cli.algorithms.perception.cloud import voxel_downsample as cloud_voxel_downsample
 from sa_cli.algorithms.perception.descriptors import gpcsd, grsd
+from sa_cli.algorithms.perception.geometry2d import min_area_rectangle
 from sa_cli.algorithms.perception.surface import FlannKdTree, estimate_normals, surface_variation_delta
 from sa_cli.errors import ConfigError
 
@@ -485,8 +486,6 @@ def fit_box(points: np.ndarray, up: np.ndarray, table_d: float) -> BoxModel:
         up: (3,) unit table normal.
         table_d: plane offset (up·x + table_d = 0 on the table).
     """
-    from sa_cli.algorithms.perception.segment import min_area_rectangle
-
     pts = np.asarray(points, dtype=np.float64)
     up = up / np.linalg.norm(up)
     e1, e2 = _orthonormal(up)
