@@ -88,3 +88,24 @@ def test_replay_on_a_dask_local_cluster_writes_the_same_run(study: Path, tmp_pat
     sa("infer", "replay", str(study), "--out", str(tmp_path / "dask"), "--cache", str(tmp_path / "c2"),
        "--executor", "dask", "--workers", "2")
     _same_run(tmp_path / "here", tmp_path / "dask")
+
+
+def test_batches_of_similar_length_give_the_one_batch_tables_bit_for_bit(study: Path, tmp_path: Path) -> None:
+    from sa_cli.algorithms.inference import InferenceConfig
+    from sa_cli.pipelines.replay import _length_buckets, replay_tables, replay_trials
+    from sa_cli.replay import load_many
+
+    trials, _ = load_many(study, use_cache=False)
+    n = np.array([t.n_steps for t in trials])
+    buckets = _length_buckets(n, min_size=4)
+    assert len(buckets) > 1 and sorted(np.concatenate(buckets).tolist()) == list(range(len(trials)))
+    cfg = InferenceConfig()
+    betas = np.linspace(1.0, 6.0, len(trials))
+    bel1, pred1, _, _ = replay_trials(trials, cfg, None, betas)
+    bel2, pred2 = replay_tables(trials, cfg, None, betas, min_bucket=4)
+    for a, b in ((bel1, bel2), (pred1, pred2)):
+        assert list(a.columns) == list(b.columns) and a.index.equals(b.index)
+        for col in a.columns:
+            x, y = a[col].to_numpy(), b[col].to_numpy()
+            assert a[col].dtype == b[col].dtype, col
+            assert np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else (x == y).all(), col

@@ -259,6 +259,67 @@ def replay_trials(
     return pd.concat(beliefs, ignore_index=True), pd.concat(predictions, ignore_index=True), results, batch
 
 
+def _length_buckets(n_steps: np.ndarray, ratio: float = 1.25, min_size: int = 32) -> list[np.ndarray]:
+    """Trial indices grouped by similar length (longest first), each group ascending.
+
+    A batch is padded to its longest trial, so a study of short and long trials in one batch computes
+    mostly padding; groups whose lengths stay within `ratio` of their longest keep that waste small.
+    """
+    order = np.argsort(-n_steps, kind="stable")
+    groups: list[list[int]] = []
+    top = None
+    for i in order.tolist():
+        if top is None or (n_steps[i] * ratio < top and len(groups[-1]) >= min_size):
+            groups.append([])
+            top = n_steps[i]
+        groups[-1].append(i)
+    return [np.sort(np.asarray(g, np.int64)) for g in groups]
+
+
+def replay_tables(
+    trials: Sequence[Any],
+    cfg: InferenceConfig,
+    methods: Sequence[str] | None = None,
+    betas: np.ndarray | None = None,
+    on_progress: Callable[[int], Any] | None = None,
+    confusion: np.ndarray | None = None,
+    min_bucket: int = 32,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The beliefs and predictions tables of `replay_trials`, row for row, computed on batches of trials of
+    similar length (`_length_buckets`, at least `min_bucket` trials each): each trial's inference is its own,
+    so only the padding changes (tested equal to one batch, bit for bit)."""
+    methods = list(methods or cfg.methods)
+    n = np.array([tr.n_steps for tr in trials], np.int64)
+    buckets = _length_buckets(n, min_size=min_bucket)
+    if len(buckets) <= 1:
+        b, p, _, _ = replay_trials(trials, cfg, methods, betas, on_progress, confusion=confusion)
+        return b, p
+    g = np.array([tr.n_goals for tr in trials], np.int64)
+    pieces: dict[str, tuple[list[pd.DataFrame], list[pd.DataFrame]]] = {m: ([], []) for m in methods}
+    keys_b: list[np.ndarray] = []
+    keys_p: list[np.ndarray] = []
+    for idx in buckets:
+        bel, pred, _, _ = replay_trials(
+            [trials[i] for i in idx.tolist()], cfg, methods, None if betas is None else np.asarray(betas)[idx],
+            None, confusion=None if confusion is None else np.asarray(confusion)[idx],
+        )
+        nb, npred = int((n[idx] * g[idx]).sum()), int(n[idx].sum())
+        for k, m in enumerate(methods):  # replay_trials stacks the methods in order, each of fixed length
+            pieces[m][0].append(bel.iloc[k * nb : (k + 1) * nb])
+            pieces[m][1].append(pred.iloc[k * npred : (k + 1) * npred])
+        keys_b.append(np.repeat(idx, n[idx] * g[idx]))
+        keys_p.append(np.repeat(idx, n[idx]))
+    order_b = np.argsort(np.concatenate(keys_b), kind="stable")
+    order_p = np.argsort(np.concatenate(keys_p), kind="stable")
+    beliefs, predictions = [], []
+    for m in methods:
+        beliefs.append(pd.concat(pieces[m][0], ignore_index=True).take(order_b))
+        predictions.append(pd.concat(pieces[m][1], ignore_index=True).take(order_p))
+        if on_progress:
+            on_progress(1)
+    return pd.concat(beliefs, ignore_index=True), pd.concat(predictions, ignore_index=True)
+
+
 def replay(
     paths: Sequence[str | Path],
     out: str | Path,
@@ -399,7 +460,7 @@ def write_run(
         The per-method summary (also `out/summary.json`).
     """
     methods = list(methods or cfg.methods)
-    beliefs, predictions, _, _ = replay_trials(trials, cfg, methods, betas, on_progress, confusion=confusion)
+    beliefs, predictions = replay_tables(trials, cfg, methods, betas, on_progress, confusion=confusion)
     summary = summarize(predictions)
     with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
         write_table(trial_rows(trials, betas, cfg.rate), tmp / "trials.parquet", force=True)
