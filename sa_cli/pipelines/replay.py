@@ -294,27 +294,34 @@ def replay_tables(
     if len(buckets) <= 1:
         b, p, _, _ = replay_trials(trials, cfg, methods, betas, on_progress, confusion=confusion)
         return b, p
-    g = np.array([tr.n_goals for tr in trials], np.int64)
-    pieces: dict[str, tuple[list[pd.DataFrame], list[pd.DataFrame]]] = {m: ([], []) for m in methods}
-    keys_b: list[np.ndarray] = []
-    keys_p: list[np.ndarray] = []
-    for idx in buckets:
-        bel, pred, _, _ = replay_trials(
-            [trials[i] for i in idx.tolist()], cfg, methods, None if betas is None else np.asarray(betas)[idx],
-            None, confusion=None if confusion is None else np.asarray(confusion)[idx],
-        )
-        nb, npred = int((n[idx] * g[idx]).sum()), int(n[idx].sum())
-        for k, m in enumerate(methods):  # replay_trials stacks the methods in order, each of fixed length
-            pieces[m][0].append(bel.iloc[k * nb : (k + 1) * nb])
-            pieces[m][1].append(pred.iloc[k * npred : (k + 1) * npred])
-        keys_b.append(np.repeat(idx, n[idx] * g[idx]))
-        keys_p.append(np.repeat(idx, n[idx]))
-    order_b = np.argsort(np.concatenate(keys_b), kind="stable")
-    order_p = np.argsort(np.concatenate(keys_p), kind="stable")
+    for m in methods:
+        get_method(m)
+    batch = TrialBatch.from_trials(trials)  # the tables index the whole batch, as in `replay_trials`
+    n_b, n_k, n_g = batch.goal_mask.shape[0], batch.valid.shape[1], batch.goal_mask.shape[1]
+    subs = [(idx, TrialBatch.from_trials([trials[i] for i in idx.tolist()])) for idx in buckets]
     beliefs, predictions = [], []
     for m in methods:
-        beliefs.append(pd.concat(pieces[m][0], ignore_index=True).take(order_b))
-        predictions.append(pd.concat(pieces[m][1], ignore_index=True).take(order_p))
+        probs = np.zeros((n_b, n_k, n_g))
+        pred = np.full((n_b, n_k), -1, np.int64)
+        conf = np.zeros((n_b, n_k))
+        log_probs: np.ndarray | None = None
+        probabilistic = True
+        for idx, sub in subs:
+            params = {"rbii2": MethodParams(beta=None if betas is None else np.asarray(betas, float)[idx]),
+                      "argall-bayes": MethodParams(confusion=None if confusion is None else np.asarray(confusion)[idx])}
+            res = run_method(m, sub, cfg, params.get(m))
+            k, g = res.probs_or_scores.shape[1], res.probs_or_scores.shape[2]
+            probs[idx, :k, :g] = res.probs_or_scores
+            pred[idx, :k] = res.predicted_goal
+            conf[idx, :k] = res.confidence
+            probabilistic = res.probabilistic
+            if res.log_probs is not None:
+                if log_probs is None:
+                    log_probs = np.full((n_b, n_k, n_g), -np.inf)
+                log_probs[idx, :k, :g] = res.log_probs
+        b, p = method_tables(m, MethodResult(probs, pred, conf, probabilistic, log_probs), batch, trials, cfg)
+        beliefs.append(b)
+        predictions.append(p)
         if on_progress:
             on_progress(1)
     return pd.concat(beliefs, ignore_index=True), pd.concat(predictions, ignore_index=True)
