@@ -169,7 +169,7 @@ def build_report(
     manifest = _manifest(run)
     bmi = _bmi_section(run / "bmi")
     say("results")
-    results = results_section(run, trials, tables["trial_metrics"])
+    results = results_section(run, trials, tables["trial_metrics"], fig_dir, res.figures)
     write_text(report_path, _html(run, trials, figs, stats, manifest, example_html, res, bmi, results), force=force)
     return res
 
@@ -214,12 +214,19 @@ RESULT_BLOCKS = [
 ]
 
 
-def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame | None) -> str:
+#: Level order of the results tables and figures (other levels follow, sorted).
+RESULT_LEVELS = {"method": ["amnesic", "memory", "rbii1", "rbii2"], "assistance": ["teleop", "rbii1", "rbii2"]}
+
+
+def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame | None,
+                    fig_dir: Path | None = None, written: list[Path] | None = None) -> str:
     """The results section of the chapter-6 report: per scenario and measure the descriptives of the subject
     means (n, M, SD, 95 % CI, Mdn, IQR), the RM ANOVA and Friedman test as APA lines and the post-hoc table —
     computed by the study analysis (:func:`sa_cli.study.analysis.analyze_table`, the same aggregation and
-    tests as RUN/stats) and formatted by :mod:`sa_cli.report.results` (as `sa study analyze`'s report)."""
-    from sa_cli.report.results import metric_section
+    tests as RUN/stats) and formatted by :mod:`sa_cli.report.results` (as `sa study analyze`'s report). With
+    ``fig_dir``, each scenario's within-subject figure (a box per level, every subject's means joined, n under
+    each box; the figure of `sa study analyze`) is drawn there as ``results_<factor>_<scenario>.png``."""
+    from sa_cli.report.results import figure_jobs, metric_section, render
     from sa_cli.stats.metrics import BETA_STAGE, assistance_label, inference_mask
     from sa_cli.study.analysis import analyze_table
     from sa_cli.study.spec import DesignSpec, TestsSpec
@@ -255,7 +262,7 @@ def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame |
             continue
         data = data.dropna(subset=metrics, how="all")
         parts.append(f"<h3>{e(title)}</h3>")
-        design = DesignSpec(subject="subject", within=(factor,))
+        design = DesignSpec(subject="subject", within=(factor,), levels=dict(RESULT_LEVELS))
         for key, part in data.groupby(by, observed=True, sort=True):
             key = key if isinstance(key, tuple) else (key,)
             scen = dict(zip(by, key, strict=True))
@@ -268,10 +275,21 @@ def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame |
             except SaError as exc:
                 parts.append(f"<p class='note'>{e(label)}: {e(exc.message)}</p>")
                 continue
+            figures: list[tuple[Path, str]] = []
+            if fig_dir is not None:
+                safe = "_".join("".join(c if c.isalnum() else "_" for c in str(v)) for v in key)
+                levels = [str(v) for v in pd.unique(result.cells[factor].astype(str))]
+                job = figure_jobs(result, units, levels, fig_dir, f"results_{'_'.join(metrics)}_{safe}",
+                                  formats=("png", "svg"))[0]
+                paths = render(job)
+                if written is not None:
+                    written += paths
+                figures.append((job.png, f"{label}: {job.caption}"))
+            names = list(result.metrics)
             for m, r in result.metrics.items():
                 r.name = f"{m} — {label}"
-                parts.append(metric_section(r, factor, [], units.get(m, ""), aggregate="mean",
-                                            posthoc=tests.posthoc))
+                parts.append(metric_section(r, factor, figures if m == names[-1] else [], units.get(m, ""),
+                                            aggregate="mean", posthoc=tests.posthoc))
     return "\n".join(parts)
 
 
