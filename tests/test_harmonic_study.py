@@ -34,7 +34,8 @@ def test_study_file_validates(tree: tuple[Path, list[RunSpec]]) -> None:
     assert study.info.name == "harmonic" and study.root == top
     assert study.sessions.fields == ["subject", "kind", "run"]
     assert study.trials.split == "markers" and study.trials.marker_topic == "/run_info"
-    assert set(study.metric_names) == {"time_s", "success", "any_success", "assistance_level", "stated_goal"}
+    assert set(study.metric_names) == {"time_s", "success", "any_success", "stated_goal"}
+    assert tuple(study.design.within) == ("assistance",) and study.trials.factors["assistance"].topic == "/control_mode"
 
 
 def test_study_check_lists_the_sessions(tree: tuple[Path, list[RunSpec]], capsys: pytest.CaptureFixture[str]) -> None:
@@ -65,6 +66,6 @@ def test_study_trials_metrics(tree: tuple[Path, list[RunSpec]]) -> None:
         row = df.loc[s.rel]
         assert row["time_s"] == pytest.approx(DURATION)  # run_info.yaml's end_time − start_time
         assert row["success"] == float(s.goal_success)
-        assert row["assistance_level"] == float(s.control_mode)
+        assert row["assistance"] == s.control_mode  # the factor, read from text_data/control_mode.txt
         assert row["stated_goal"] == s.stated_goal and row["any_success"] == 1.0
     assert np.array_equal(np.sort(df["subject"].unique()), ["p101", "p102"])
