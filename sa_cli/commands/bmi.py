@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -21,6 +22,7 @@ from sa_cli.commands._common import (
     set_verbosity,
     warn,
 )
+from sa_cli.errors import ConfigError
 
 app = typer.Typer(no_args_is_help=True, help="Body-machine interface: calibration and movement analysis.")
 
@@ -85,6 +87,8 @@ def analyze(
     from sa_cli.pipelines.bmi import analyze_bmi
 
     set_verbosity(quiet, verbose)
+    if not math.isfinite(rate) or rate < 0:
+        raise ConfigError(f"--rate must be a finite number of Hz >= 0 (0 = native sample times), got {rate}")
     summary = analyze_bmi(logs, out, cfg=_config(config, set_), rate=rate, force=force)
     for failure in summary["failures"]:
         warn(f"{failure['path']}: {failure['error']}")

@@ -15,7 +15,7 @@ from scipy import stats
 
 from sa_cli.algorithms import bmi
 from sa_cli.errors import SchemaError
-from sa_cli.outputs import check_writable, write_json, write_manifest, write_table
+from sa_cli.outputs import check_writable, run_directory, write_json, write_manifest, write_table
 from sa_cli.replay.trial import Trial
 from sa_cli.safe_names import safe_component
 
@@ -70,9 +70,7 @@ def simulate_bmi_study(
     cfg = cfg or bmi.BmiConfig()
     layout = sim_bmi.BmiTaskLayout()
     people = sim_bmi.draw_participants(design, seed)
-    logs = out / "logs"
-    for path in (out / "subjects.csv", out / "trials_truth.csv"):
-        check_writable(path, force)
+    check_writable(out, force)  # refuse before simulating; run_directory checks again before publishing
     jobs = [(person, design, layout, cfg) for person in people]
     results: list[tuple[Trial, list[Trial], list[dict[str, object]]]] = []
     if workers > 1:
@@ -88,15 +86,16 @@ def simulate_bmi_study(
                 on_progress(1)
     truth_rows: list[dict[str, object]] = []
     suffix = {"mcap": ".mcap", "rosbag1": ".bag", "rosbag2": ""}[fmt]
-    for calibration, trials, truths in results:
-        for trial in [calibration, *trials]:
-            write_trials(logs / f"{safe_component(trial.trial_id)}{suffix}", [trial], fmt=fmt, force=force)
-        truth_rows.extend(truths)
-    write_table(pd.DataFrame(sim_bmi.participant_rows(people)), out / "subjects.csv", force=force)
-    truth = pd.DataFrame(truth_rows)
-    write_table(truth, out / "trials_truth.csv", force=force)
-    write_json(out / "design.json", {"design": asdict(design), "layout": asdict(layout)}, force=True)
-    write_manifest(out, [], {"design": asdict(design), "layout": asdict(layout), "bmi": asdict(cfg)}, seed)
+    with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
+        for calibration, trials, truths in results:
+            for trial in [calibration, *trials]:
+                write_trials(tmp / "logs" / f"{safe_component(trial.trial_id)}{suffix}", [trial], fmt=fmt, force=True)
+            truth_rows.extend(truths)
+        write_table(pd.DataFrame(sim_bmi.participant_rows(people)), tmp / "subjects.csv", force=True)
+        truth = pd.DataFrame(truth_rows)
+        write_table(truth, tmp / "trials_truth.csv", force=True)
+        write_json(tmp / "design.json", {"design": asdict(design), "layout": asdict(layout)}, force=True)
+        write_manifest(tmp, [], {"design": asdict(design), "layout": asdict(layout), "bmi": asdict(cfg)}, seed)
     return {
         "participants": len(people),
         "trials": int(len(truth)),
@@ -250,6 +249,7 @@ def analyze_bmi(
 
     cfg = cfg or bmi.BmiConfig()
     out = Path(out)
+    check_writable(out, force)  # refuse before loading; run_directory checks again before publishing
     files = expand_paths(list(paths))
     trials, failures = load_many(files, rate=rate)
     if on_progress:
@@ -276,27 +276,29 @@ def analyze_bmi(
     table = pd.DataFrame(rows).sort_values(["subject", "trial"]).reset_index(drop=True)
     people = participant_table(table)
     groups = group_comparison(people)
-    write_table(table, out / "bmi_trials.csv", force=force)
-    write_table(people, out / "bmi_participants.csv", force=force)
-    write_table(groups, out / "bmi_groups.csv", force=force)
-    figure_paths: list[str] = []
-    if figures:
-        from sa_cli.report import bmi as bmi_report
+    with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
+        write_table(table, tmp / "bmi_trials.csv", force=True)
+        write_table(people, tmp / "bmi_participants.csv", force=True)
+        write_table(groups, tmp / "bmi_groups.csv", force=True)
+        figure_paths: list[str] = []
+        if figures:
+            from sa_cli.report import bmi as bmi_report
 
-        bowls = _bowl_positions(trials)
-        figure_paths = [str(p) for p in bmi_report.write_bmi_figures(table, people, bowls, out / "figures", force)]
-    summary = {
-        "trials": int(len(table)),
-        "participants": int(len(people)),
-        "success_rate": float(table["success"].mean()),
-        "completion_time_mean_s": float(table["completion_time_s"].mean()),
-        "jerk_mean": float(table["jerk_index"].mean()),
-        "calibrated_participants": sorted(calibrations),
-        "figures": figure_paths,
-        "failures": [{"path": p, "error": m} for p, m in failures],
-    }
-    write_json(out / "summary.json", summary, force=True)
-    write_manifest(out, files, asdict(cfg), None, {"rate_hz": rate})
+            bowls = _bowl_positions(trials)
+            written = bmi_report.write_bmi_figures(table, people, bowls, tmp / "figures", True)
+            figure_paths = [str(out / Path(p).relative_to(tmp)) for p in written]
+        summary = {
+            "trials": int(len(table)),
+            "participants": int(len(people)),
+            "success_rate": float(table["success"].mean()),
+            "completion_time_mean_s": float(table["completion_time_s"].mean()),
+            "jerk_mean": float(table["jerk_index"].mean()),
+            "calibrated_participants": sorted(calibrations),
+            "figures": figure_paths,
+            "failures": [{"path": p, "error": m} for p, m in failures],
+        }
+        write_json(tmp / "summary.json", summary, force=True)
+        write_manifest(tmp, files, asdict(cfg), None, {"rate_hz": rate})
     return summary
 
 

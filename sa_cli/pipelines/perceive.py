@@ -7,6 +7,7 @@ outputs and ground-truth scene directories, and scores results against ground tr
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -30,7 +31,15 @@ from sa_cli.algorithms.perception.docking import (
 from sa_cli.algorithms.perception.segment import Segmentation, SegmentConfig, segment_scene
 from sa_cli.config import replace as config_replace
 from sa_cli.errors import CloudError, ConfigError, SaError, SchemaError
-from sa_cli.outputs import atomic_path, check_writable, to_jsonable, write_json, write_manifest, write_table
+from sa_cli.outputs import (
+    atomic_path,
+    check_writable,
+    run_directory,
+    to_jsonable,
+    write_json,
+    write_manifest,
+    write_table,
+)
 from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec, read_cloud
 from sa_cli.replay.tf import TransformError
 
@@ -353,28 +362,37 @@ def generate_scenes(out: str | Path, kind: str, n: int, seed: int, *, force: boo
         ConfigError: unknown kind or n < 1.
         OutputExistsError: `out` holds files and `force` is false.
     """
-    from sa_cli.sim import scenes as sc
-
     if kind not in ("docking", "objects"):
         raise ConfigError(f"--kind must be docking or objects, got {kind!r}")
     if n < 1:
         raise ConfigError("--n must be >= 1")
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not force:
-        check_writable(out, force)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.is_dir() and not any(out.iterdir()):
+        with contextlib.suppress(OSError):
+            out.rmdir()  # an empty folder (e.g. made by mkdir) is no output yet: the finished run takes its place
+    check_writable(out, force)  # refuse before rendering; run_directory checks again before publishing
     res = ScenesResult(out=out, kind=kind)
     cfg = DockingConfig()
+    with run_directory(out, force) as run:  # built beside `out`, renamed into place when complete
+        _render_scenes(run, res, kind, n, seed, cfg, views, on_progress)
+        write_manifest(run, [], {"kind": kind, "n": n, "views": list(views), "docking": dataclasses.asdict(cfg)}, seed,
+                       extra={"clouds": [p.name for p in res.clouds]})
+    return res
+
+
+def _render_scenes(run: Path, res: ScenesResult, kind: str, n: int, seed: int, cfg: DockingConfig,
+                   views: Sequence[int], on_progress: Progress) -> None:
+    """Render the scenes of `generate_scenes` into `run` (its temporary folder); `res` lists the final paths."""
+    from sa_cli.sim import scenes as sc
 
     def _write(stem: str, rendered: dict, truth: dict) -> None:
-        cloud_path = out / f"{stem}.npz"
-        with atomic_path(cloud_path, force=True) as tmp:
+        with atomic_path(run / f"{stem}.npz", force=True) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(fh, xyz=rendered["xyz"], label=rendered["label"], rgb=rendered["rgb"],
                                     world_from_camera=np.asarray(rendered["world_from_camera"]))
-        write_json(out / f"{stem}.json", truth, force=True)
-        res.clouds.append(cloud_path)
-        res.truths.append(out / f"{stem}.json")
+        write_json(run / f"{stem}.json", truth, force=True)
+        res.clouds.append(res.out / f"{stem}.npz")
+        res.truths.append(res.out / f"{stem}.json")
 
     if kind == "docking":
         def on_scene(i: int, scene: dict, views: list[dict]) -> None:
@@ -391,9 +409,6 @@ def generate_scenes(out: str | Path, kind: str, n: int, seed: int, *, force: boo
                 on_progress(1)
 
         sc.generate_objects(n, seed, on_scene=on_obj)
-    write_manifest(out, [], {"kind": kind, "n": n, "views": list(views), "docking": dataclasses.asdict(cfg)}, seed,
-                   extra={"clouds": [p.name for p in res.clouds]})
-    return res
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,0 +1,150 @@
+"""Hostile runs on run directories (issue 16): two runs on one --out cannot mix their files, an interrupted
+run leaves no partial folder, --force replaces a run whole; paired single-file outputs appear together."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from sa_cli.cli import main
+from sa_cli.errors import OutputExistsError
+from sa_cli.pipelines import bmi as bmi_pipeline
+from sa_cli.pipelines import perceive as perceive_pipeline
+
+
+def _siblings(out: Path) -> list[str]:
+    """Hidden temporary siblings of `out` (a run being built, or a leftover)."""
+    return sorted(p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}."))
+
+
+def _other_run_finishes(out: Path, real: Callable[..., Any]) -> Callable[..., Any]:
+    """Wrap a writer so that, at its first call, another run finishes `out` (a folder with its own manifest)."""
+    state = {"done": False}
+
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if not state["done"]:
+            state["done"] = True
+            out.mkdir()
+            (out / "other.csv").write_text("theirs\n")
+            (out / "manifest.json").write_text('{"other": true}\n')
+        return real(*args, **kwargs)
+
+    return wrapper
+
+
+def _interrupt(*args: Any, **kwargs: Any) -> Any:
+    raise KeyboardInterrupt
+
+
+@pytest.fixture(scope="module")
+def bmi_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One simulated BMI participant (calibration + 3 pours), written through `sa simulate bmi`'s pipeline."""
+    out = tmp_path_factory.mktemp("bmi") / "study"
+    bmi_pipeline.simulate_bmi_study(out, participants=1, trials_per_bowl=1, seed=3)
+    return out
+
+
+# ------------------------------------------------------------------------------------------- sa simulate bmi
+
+def test_simulate_bmi_is_a_run_directory(bmi_study: Path) -> None:
+    names = sorted(p.name for p in bmi_study.iterdir())
+    assert names == ["design.json", "logs", "manifest.json", "subjects.csv", "trials_truth.csv"]
+    assert sorted(p.name for p in (bmi_study / "logs").iterdir()) == [
+        "B01_calibration.mcap", "B01_pour_01.mcap", "B01_pour_02.mcap", "B01_pour_03.mcap",
+    ]
+    assert _siblings(bmi_study) == []
+    with pytest.raises(OutputExistsError):
+        bmi_pipeline.simulate_bmi_study(bmi_study, participants=1, trials_per_bowl=1, seed=3)
+
+
+def test_simulate_bmi_concurrent_run_refused_and_interrupt_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "study"
+    monkeypatch.setattr(bmi_pipeline, "write_json", _other_run_finishes(out, bmi_pipeline.write_json))
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        bmi_pipeline.simulate_bmi_study(out, participants=1, trials_per_bowl=1, seed=3)
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]  # theirs, untouched
+    assert _siblings(out) == []
+
+    monkeypatch.setattr(bmi_pipeline, "write_json", _interrupt)
+    fresh = tmp_path / "fresh"
+    with pytest.raises(KeyboardInterrupt):
+        bmi_pipeline.simulate_bmi_study(fresh, participants=1, trials_per_bowl=1, seed=3)
+    assert not fresh.exists() and _siblings(fresh) == []
+
+
+# ------------------------------------------------------------------------------------------- sa bmi analyze
+
+def test_bmi_analyze_two_runs_cannot_mix(bmi_study: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "analysis"
+    real = bmi_pipeline.write_json
+    monkeypatch.setattr(bmi_pipeline, "write_json", _other_run_finishes(out, real))
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        bmi_pipeline.analyze_bmi([bmi_study / "logs"], out, figures=False)
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]
+    assert _siblings(out) == []
+    monkeypatch.setattr(bmi_pipeline, "write_json", real)
+    with pytest.raises(OutputExistsError):  # the finished run is there now: refused without --force
+        bmi_pipeline.analyze_bmi([bmi_study / "logs"], out, figures=False)
+    summary = bmi_pipeline.analyze_bmi([bmi_study / "logs"], out, figures=False, force=True)
+    # --force replaced the other run whole: none of its files survive beside ours
+    assert sorted(p.name for p in out.iterdir()) == [
+        "bmi_groups.csv", "bmi_participants.csv", "bmi_trials.csv", "manifest.json", "summary.json",
+    ]
+    assert json.loads((out / "summary.json").read_text())["trials"] == summary["trials"] == 3
+    assert json.loads((out / "manifest.json").read_text())["config"]["switch_sigmas"] == 2.0  # ours, not theirs
+
+
+def test_bmi_analyze_interrupted_leaves_no_folder(
+    bmi_study: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "analysis"
+    monkeypatch.setattr(bmi_pipeline, "write_json", _interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        bmi_pipeline.analyze_bmi([bmi_study / "logs"], out, figures=False)
+    assert not out.exists() and _siblings(out) == []
+
+
+@pytest.mark.parametrize("rate", ["inf", "nan", "-1"])
+def test_bmi_analyze_non_finite_rate_is_one_line(
+    rate: str, bmi_study: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["bmi", "analyze", str(bmi_study / "logs"), "--out", str(tmp_path / "a"), "--rate", rate])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --rate must be a finite number"), err
+    assert not (tmp_path / "a").exists()
+
+
+# --------------------------------------------------------------------------------------- sa perceive scenes
+
+def test_perceive_scenes_two_runs_cannot_mix(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "gt"
+    real = perceive_pipeline.write_json
+    monkeypatch.setattr(perceive_pipeline, "write_json", _other_run_finishes(out, real))
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        perceive_pipeline.generate_scenes(out, "docking", 1, 3, views=(0,))
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]
+    assert _siblings(out) == []
+    monkeypatch.setattr(perceive_pipeline, "write_json", real)
+    with pytest.raises(OutputExistsError):
+        perceive_pipeline.generate_scenes(out, "docking", 1, 3, views=(0,))
+    res = perceive_pipeline.generate_scenes(out, "docking", 1, 3, views=(0,), force=True)
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "scene_0000_v+00.json", "scene_0000_v+00.npz"]
+    assert res.clouds == [out / "scene_0000_v+00.npz"] and res.clouds[0].is_file()
+    assert json.loads((out / "manifest.json").read_text())["clouds"] == ["scene_0000_v+00.npz"]
+
+
+def test_perceive_scenes_interrupted_leaves_no_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "gt"
+    out.mkdir()  # an empty folder is accepted (it holds no output) ...
+    monkeypatch.setattr(perceive_pipeline, "write_json", _interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        perceive_pipeline.generate_scenes(out, "docking", 1, 3, views=(0,))
+    assert not out.exists() and _siblings(out) == []  # ... and an interrupted run leaves nothing
