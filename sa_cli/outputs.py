@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
@@ -54,6 +55,78 @@ def atomic_path(path: str | Path, force: bool = False) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def stale_temp_files(path: str | Path) -> list[Path]:
+    """Hidden temporary files that `atomic_path`/`atomic_paths` writes of `path` left behind (a killed run)."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    name = re.compile(rf"\.{re.escape(path.name)}\.[A-Za-z0-9_]{{8}}{re.escape(path.suffix or '.tmp')}")
+    return sorted(p for p in path.parent.iterdir() if name.fullmatch(p.name) and p.is_file())
+
+
+def _default_mode(path: Path) -> None:
+    """mkstemp creates 0600; give the output the mode a plain open() would (0666 less the umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
+@contextlib.contextmanager
+def atomic_paths(paths: Sequence[str | Path], force: bool = False) -> Iterator[list[Path]]:
+    """Yield one temporary path beside each of `paths`; when the block succeeds, move them all into place.
+
+    For outputs that belong together (a table and its goals table): all appear, or none does. Without
+    `force` an output that appeared meanwhile (another run) is not replaced, and the ones already moved
+    are taken back. With `force`, hidden temporary files an earlier killed run left of these outputs are
+    removed first.
+
+    Raises:
+        OutputExistsError: an output exists (or appeared while writing) and not `force`.
+    """
+    outs = [Path(p) for p in paths]
+    if force:
+        for out in outs:
+            for stale in stale_temp_files(out):
+                stale.unlink(missing_ok=True)
+    for out in outs:
+        check_writable(out, force)
+    tmps: list[Path] = []
+    try:
+        for out in outs:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix or ".tmp", dir=out.parent)
+            os.close(fd)
+            tmps.append(Path(tmp))
+        yield list(tmps)
+        moved: list[Path] = []
+        try:
+            for tmp, out in zip(tmps, outs, strict=True):
+                _default_mode(tmp)
+                if force:
+                    os.replace(tmp, out)
+                else:
+                    try:
+                        os.link(tmp, out)  # fails if `out` exists: no window for another run's file
+                    except FileExistsError:
+                        raise OutputExistsError(
+                            "appeared while this output was being written (another run?); not replaced", out
+                        ) from None
+                    except OSError:  # a file system without hard links: check, then rename
+                        if out.exists():
+                            raise OutputExistsError(
+                                "appeared while this output was being written (another run?); not replaced", out
+                            ) from None
+                        os.replace(tmp, out)
+                moved.append(out)
+        except BaseException:
+            for out in moved:
+                out.unlink(missing_ok=True)
+            raise
+    finally:
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
 
 
 def write_text(path: str | Path, text: str, force: bool = False) -> Path:

@@ -148,3 +148,80 @@ def test_perceive_scenes_interrupted_leaves_no_folder(tmp_path: Path, monkeypatc
     with pytest.raises(KeyboardInterrupt):
         perceive_pipeline.generate_scenes(out, "docking", 1, 3, views=(0,))
     assert not out.exists() and _siblings(out) == []  # ... and an interrupted run leaves nothing
+
+
+# ------------------------------------------------------------------------------------ sa log export (a pair)
+
+@pytest.fixture
+def one_log(tmp_path: Path) -> Path:
+    from sa_cli.replay import write_trials
+    from sa_cli.replay.examples import example_trial
+
+    path = tmp_path / "logs" / "a.mcap"
+    write_trials(path, [example_trial(30, seed=1, trial_id="A")])
+    return path
+
+
+def _export(args: list[str]) -> int:
+    with pytest.raises(SystemExit) as exc:
+        main(["-q", "log", "export", *args])
+    return int(exc.value.code or 0)
+
+
+def test_log_export_pair_appears_together_or_not_at_all(
+    one_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import pandas as pd
+
+    from sa_cli.replay import logtools
+
+    out = tmp_path / "x.parquet"
+    goals = tmp_path / "x.goals.parquet"
+    real = logtools.goals_table
+
+    def fail(*args: Any, **kwargs: Any) -> Any:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(logtools, "goals_table", fail)  # the steps table is written, then the goals table fails
+    with pytest.raises(KeyboardInterrupt):
+        logtools.export([one_log], out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"]  # neither file, no temporary left
+    monkeypatch.setattr(logtools, "goals_table", real)
+
+    # another run finishes the goals table while this one writes: refused, and the steps table taken back
+    def other_run(*args: Any, **kwargs: Any) -> Any:
+        goals.write_text("theirs")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(logtools, "goals_table", other_run)
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        logtools.export([one_log], out)
+    assert not out.exists() and goals.read_text() == "theirs"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs", "x.goals.parquet"]
+    monkeypatch.setattr(logtools, "goals_table", real)
+
+    assert _export([str(one_log), "--out", str(out)]) == 2  # x.goals.parquet exists: refused
+    assert not out.exists()
+    assert _export([str(one_log), "--out", str(out), "--force"]) == 0
+    steps, goal_rows = pd.read_parquet(out), pd.read_parquet(goals)
+    assert set(steps["trial_id"]) == set(goal_rows["trial_id"]) == {"A"}
+    assert len(goal_rows) == logtools.load_trials(one_log)[0].n_goals
+
+
+def test_log_export_force_removes_leftover_temporaries(one_log: Path, tmp_path: Path) -> None:
+    from sa_cli.outputs import stale_temp_files
+
+    out = tmp_path / "x.csv"
+    # what a killed export leaves: mkstemp names beside each output (8 random characters, the suffix kept)
+    leftovers = [tmp_path / ".x.csv.ab_12cd3.csv", tmp_path / ".x.goals.csv.Zz09__aa.csv"]
+    for p in leftovers:
+        p.write_text("half")
+    unrelated = [tmp_path / ".x.csv.notes", tmp_path / ".y.csv.ab_12cd3.csv", tmp_path / ".x.csv.ab_12cd3.parquet"]
+    for p in unrelated:
+        p.write_text("keep")
+    assert stale_temp_files(out) == [leftovers[0]]
+    assert _export([str(one_log), "--out", str(out)]) == 0  # without --force: left alone
+    assert all(p.exists() for p in leftovers)
+    assert _export([str(one_log), "--out", str(out), "--force"]) == 0
+    assert not any(p.exists() for p in leftovers) and all(p.exists() for p in unrelated)
+    assert out.is_file() and (tmp_path / "x.goals.csv").is_file()

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import ConfigError, LogFormatError, SaError
-from sa_cli.outputs import check_writable, write_table
+from sa_cli.outputs import atomic_paths, check_writable, write_table
 from sa_cli.parallel import ExecutorConfig
 from sa_cli.replay import bag2csv
 from sa_cli.replay.load import load_many, load_trials
@@ -485,8 +485,9 @@ def export(
     if out.suffix not in (".parquet", ".csv"):
         raise ConfigError(f"--out must end in .parquet or .csv, got {out.name!r}")
     gpath = goals_path(out)
-    check_writable(out, force)
-    check_writable(gpath, force)
+    if not force:  # refuse before reading anything; atomic_paths checks again when it moves them into place
+        check_writable(out, force)
+        check_writable(gpath, force)
     files = expand_paths(list(paths))
     if not files:
         raise ConfigError("no recordings given (files or folders holding .mcap/.bag/ROS2 bags)")
@@ -511,6 +512,7 @@ def export(
         detail = "; ".join(f"{p}: {m}" for p, m in failures[:3])
         raise LogFormatError(f"no recording could be read ({len(failures)} failed): {detail}")
     steps = steps_table(trials)
-    write_table(steps, out, force=force)
-    write_table(goals_table(trials), gpath, force=force)
+    with atomic_paths([out, gpath], force) as (tmp_steps, tmp_goals):  # both appear together, or neither
+        write_table(steps, tmp_steps, force=True)
+        write_table(goals_table(trials), tmp_goals, force=True)
     return ExportResult(str(out), str(gpath), len(files), len(trials), len(steps), failures, notes)
