@@ -257,3 +257,14 @@ def test_pairwise_wilcoxon_against_pingouin(seed):
                                            rel=1e-9)
         assert o["rbc"] == pytest.approx(ref["RBC"].iloc[0], rel=1e-9)
     assert list(ours["p_corr"]) == pytest.approx(list(adjust_pvalues(ours["p_unc"], "holm")))
+
+
+def test_pairwise_one_level_is_a_clear_error():
+    """One level left (e.g. one assistance in a scenario): a StatsError the callers catch, not KeyError."""
+    df = pd.DataFrame({"subject": [1, 2, 3], "method": ["a"] * 3, "y": [1.0, 2.0, 4.0]})
+    with pytest.raises(StatsError, match=r"at least two levels of 'method' \(found a\)"):
+        pairwise_ttests(df, "y", "method", "subject")
+    # a second level without any value is left out, which leaves one level too
+    df2 = pd.concat([df, df.assign(method="b", y=np.nan)], ignore_index=True)
+    with pytest.raises(StatsError, match="at least two levels"):
+        pairwise_ttests(df2, "y", "method", "subject")

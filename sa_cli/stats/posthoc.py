@@ -105,7 +105,8 @@ def paired_contrast(x: np.ndarray, y: np.ndarray, contrast: str = "", a: object 
 
     Returns:
         A dict with the :data:`PAIRWISE_COLUMNS` of one test (without the correction columns); t, p and
-        the effect sizes are NaN and ``note`` is "no variance" when every difference is the same.
+        the effect sizes are NaN and ``note`` is "no variance" when every difference is the same, or
+        "n = 1: too few pairs" (n = 0 likewise) with fewer than two pairs (no sd, no t with n − 1 = 0 df).
     """
     d = x - y
     n = len(d)
@@ -115,7 +116,7 @@ def paired_contrast(x: np.ndarray, y: np.ndarray, contrast: str = "", a: object 
            "mean_b": float(y.mean()) if n else np.nan, "diff": mean, "df": float(n - 1), "note": ""}
     if not (n > 1 and sd > 1e-12 * max(1.0, abs(mean))):
         row.update(t=np.nan, p_unc=np.nan, ci95_low=np.nan, ci95_high=np.nan, cohen_dz=np.nan, hedges_g=np.nan,
-                   note="no variance" if n > 1 else "fewer than two subjects")
+                   note="no variance" if n > 1 else f"n = {n}: too few pairs")
         if n > 1:
             row["note"] = f"no variance (every difference is {mean:g})"
             row["ci95_low"] = row["ci95_high"] = mean
@@ -155,7 +156,9 @@ def pairwise_ttests(
         One row per pair with columns :data:`PAIRWISE_COLUMNS`.
 
     Raises:
-        StatsError: missing columns or fewer than two complete subjects.
+        StatsError: missing columns, fewer than two levels with a value or fewer than two complete subjects
+            (every caller — ``test_cells``, the findings, ``sa stats summarize`` — catches it and reports the
+            scenario as untested).
     """
     for col in (dv, within, subject):
         if col not in data.columns:
@@ -193,14 +196,19 @@ def pairwise_ttests_wide(
         One row per pair, :data:`PAIRWISE_COLUMNS`.
 
     Raises:
-        StatsError: fewer than two complete subjects.
+        StatsError: fewer than two levels (or an empty ``pairs``) or fewer than two complete subjects.
     """
+    if wide.shape[1] < 2:
+        levels = ", ".join(map(str, wide.columns)) or "none"
+        raise StatsError(f"pairwise t-tests need at least two levels of {within!r} (found {levels})")
     complete = wide.dropna()
     removed = list(removed or []) + [s for s in wide.index if s not in set(complete.index)]
     removed = list(dict.fromkeys(removed))
     if complete.shape[0] < 2:
         raise StatsError(f"fewer than two subjects with every level of {within!r}")
     todo = list(pairs) if pairs is not None else list(combinations(list(wide.columns), 2))
+    if not todo:
+        raise StatsError(f"no pairs of levels of {within!r} to test")
     rows = [paired_contrast(complete[a].to_numpy(float), complete[b].to_numpy(float), within, a, b) for a, b in todo]
     out = pd.DataFrame(rows)
     out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)

@@ -10,9 +10,11 @@ Ties and zeros are handled as scipy handles them, and each row says so in ``test
 are dropped before ranking (``zero_method="wilcox"``), tied absolute differences share their average
 rank, and with any tie or zero the p-value is the normal approximation with the tie correction of the
 variance and the continuity correction. A pair whose differences are all zero has no test: NaN with
-``note`` "no variance". :func:`friedman` is Friedman's χ² on within-subject ranks (average ranks for
-ties) with the tie correction, and Kendall's W — pingouin's ``friedman`` (and scipy's
-``friedmanchisquare``), validated against both.
+``note`` "no variance"; so has one with fewer than two pairs (or non-zero differences): NaN with ``note``
+"n = 1: too few pairs" (scipy itself would return W = 0, p = 1 for one pair; see :func:`wilcoxon_pair`).
+:func:`friedman` is Friedman's χ² on within-subject ranks (average ranks for ties) with the
+tie correction, and Kendall's W — pingouin's ``friedman`` (and scipy's ``friedmanchisquare``), validated
+against both.
 """
 
 from __future__ import annotations
@@ -150,14 +152,24 @@ def _wide_complete(data: pd.DataFrame, dv: str, within: str, subject: str) -> tu
 def wilcoxon_pair(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, str]:
     """Two-sided Wilcoxon signed-rank test of paired x, y (scipy, ties as in :data:`WILCOXON_TIES`).
 
+    Fewer than two pairs is no test: NaN with note "n = 1: too few pairs" (n = 0 likewise). scipy does
+    not refuse one pair — ``wilcoxon([1], [0])`` returns W = 0, p = 1 (only n = 0 gives NaN, with a
+    ``SmallSampleWarning``) — which reads as "no difference" rather than "not enough subjects". The same
+    holds when zero differences leave fewer than two (the "wilcox" zero method drops them): NaN, note
+    "n = N, 1 non-zero difference: too few pairs". With n non-zero differences the smallest exact
+    two-sided p is 2^(1 − n), so p < .05 needs n ≥ 6; that is a matter of power, not refused.
+
     Returns:
-        (W, p, matched-pairs rank-biserial r, note); NaN and "no variance" when every difference is 0.
+        (W, p, matched-pairs rank-biserial r, note); NaN and "no variance" when every difference is 0,
+        NaN and "n = N: too few pairs" with fewer than two (non-zero) differences.
     """
     d = np.asarray(x, float) - np.asarray(y, float)
-    if len(d) == 0:
-        return np.nan, np.nan, np.nan, "no subjects"
+    if len(d) < 2:
+        return np.nan, np.nan, np.nan, f"n = {len(d)}: too few pairs"
     if np.all(d == 0):
         return np.nan, np.nan, np.nan, "no variance (every difference is 0)"
+    if np.count_nonzero(d) < 2:
+        return np.nan, np.nan, np.nan, f"n = {len(d)}, 1 non-zero difference: too few pairs"
     res = scipy.stats.wilcoxon(x, y, alternative="two-sided", method=wilcoxon_method(d), correction=True)
     nz = d[d != 0]
     r = scipy.stats.rankdata(np.abs(nz))
