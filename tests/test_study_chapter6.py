@@ -2,8 +2,10 @@
 
 * `sa stats summarize` aggregates (``aggregate_cells``) and tests (``test_cells``) with `sa_cli.study.analysis`;
   its tables are byte-identical to those of the implementation it replaced (kept below as the reference:
-  ``sa_cli.stats.metrics.subject_means`` / ``assistance_means`` and per-scenario ``anova_by`` +
-  ``pairwise_ttests``), on the hand-built run of test_stats_summarize.
+  the subject × cell means as a plain pandas groupby written out here — ``subject_means`` /
+  ``assistance_means`` now wrap ``aggregate_cells`` themselves, so comparing with them would compare the
+  code with itself — and per-scenario ``anova_by`` + ``pairwise_ttests``), on the hand-built run of
+  test_stats_summarize.
 * ``data/studies/chapter6.toml`` reads a tiny `sa simulate study` with `sa study analyze`'s loader: each
   trial's duration and mode switches equal the recording read by `sa_cli.replay.load_trials` and the metric
   definitions of `sa_cli.stats.metrics`; the mixed ANOVA equals pingouin on the cell table.
@@ -22,7 +24,7 @@ from sa_cli.outputs import write_table
 from sa_cli.pipelines.findings import ALPHA, omnibus_p
 from sa_cli.pipelines.summarize import summarize_run
 from sa_cli.stats.anova import anova_by
-from sa_cli.stats.metrics import assistance_means, mode_switches, subject_means
+from sa_cli.stats.metrics import METRIC_COLUMNS, mode_switches
 from sa_cli.stats.posthoc import pairwise_ttests
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,6 +50,28 @@ def _reference_tests(d: pd.DataFrame, dv: str, within: str, keys: list[str]) -> 
     return table, posts
 
 
+def _groupby_means(t: pd.DataFrame, keys: list[str], cols: list[str]) -> pd.DataFrame:
+    """Reference cell table by hand: ``n_trials`` then the mean of each column per ``keys``, sorted."""
+    g = t.groupby(keys, observed=True, sort=True)
+    out = g[cols].mean()
+    out.insert(0, "n_trials", g.size())
+    return out.reset_index()
+
+
+def _reference_subject_means(tm: pd.DataFrame) -> pd.DataFrame:
+    """Inference trials: stage-one teleop, never β training (the default [stats] stages)."""
+    return _groupby_means(tm[tm["stage"] == "teleop"], ["subject", *SCEN, "method"], METRIC_COLUMNS)
+
+
+def _reference_assistance_means(trials: pd.DataFrame) -> pd.DataFrame:
+    """Every non-training trial; teleop when the stage is teleop or no assistance, else e.g. RBII-1 → rbii1."""
+    t = trials[trials["stage"] != "training"].copy()
+    a = t["assistance"].fillna("").astype(str).str.lower().str.replace("-", "", regex=False)
+    t["assistance"] = a.where(~((t["stage"] == "teleop") | a.isin(["", "none", "teleop"])), "teleop")
+    cols = ["completion_time_s", "mode_switches", "path_length_m", "time_assisted_s"]
+    return _groupby_means(t, ["subject", "group", "interface", "assistance"], cols)
+
+
 def _front(df: pd.DataFrame) -> pd.DataFrame:
     first = [c for c in ["dv", *SCEN] if c in df.columns]
     return df[first + [c for c in df.columns if c not in first]]
@@ -63,8 +87,9 @@ def test_summarize_tables_equal_the_pre_core_implementation(tmp_path: Path) -> N
     summarize_run(run)
     trials = pd.read_parquet(run / "trials.parquet")
     tm = pd.read_parquet(run / "metrics" / "trial_metrics.parquet")
-    sm = subject_means(tm)
-    am = assistance_means(trials)
+    sm = _reference_subject_means(tm)
+    am = _reference_assistance_means(trials)
+    assert len(sm) > 0 and len(am) > 0
     _same_bytes(sm, run / "metrics" / "subject_means.csv", tmp_path)
     _same_bytes(am, run / "metrics" / "assistance_means.csv", tmp_path)
     anovas, posts = [], []

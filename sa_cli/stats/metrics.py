@@ -15,7 +15,10 @@ computes
   ``[stats] inference_stages``, by default stage-one teleoperation as in §6.6.3.1, never the β-training
   trials), ready for :func:`sa_cli.stats.anova.rm_anova`;
 * :func:`assistance_means` — one row per subject × assistance (teleop / rbii1 / rbii2) of completion
-  time and mode switches (Fig 6.10).
+  time and mode switches (Fig 6.10);
+
+both thin wrappers over the study analysis's :func:`sa_cli.study.analysis.aggregate_cells`, the one
+home of the subject × cell aggregation.
 
 It is also the one home of every per-trial metric definition, used by ``sa infer replay``, the
 simulator, ``sa robot counterfactual`` and the statistics alike: :func:`step_labels` (correct &
@@ -341,14 +344,17 @@ def subject_means(
         beta_stage: the stage β* is fitted on.
 
     Returns:
-        ``subject``, the ``conditions``, ``method``, ``n_trials`` and the mean of every metric column.
+        ``subject``, the ``conditions``, ``method``, ``n_trials`` and the mean of every metric column: the
+        study analysis's :func:`sa_cli.study.analysis.aggregate_cells` (the one home of the cell
+        aggregation) on the inference trials, as ``metrics/subject_means`` of `sa stats summarize`.
     """
+    # Imported here, not at module level: sa_cli.study.analysis imports sa_cli.stats, whose __init__
+    # imports this module, so a module-level import would be circular.
+    from sa_cli.study.analysis import aggregate_cells
+    from sa_cli.study.spec import DesignSpec
+
     t = trial_table[inference_mask(trial_table["stage"], inference_stages, beta_stage)]
-    keys = ["subject", *conditions, "method"]
-    g = t.groupby(keys, observed=True, sort=True)
-    out = g[METRIC_COLUMNS].mean()
-    out.insert(0, "n_trials", g.size())
-    return out.reset_index()
+    return aggregate_cells(t, METRIC_COLUMNS, DesignSpec(subject="subject", within=("method",)), by=list(conditions))
 
 
 HUMAN_COLUMNS = ["trial_id", "subject", "observer", "t", "frac", "true_goal", "answer", "correct", "unsure"]
@@ -404,13 +410,15 @@ def assistance_means(trials: pd.DataFrame, exclude_stages: Sequence[str] = ("tra
 
     Returns:
         ``subject``, ``group``, ``interface``, ``assistance``, ``n_trials``, ``completion_time_s``,
-        ``mode_switches``, ``path_length_m``, ``time_assisted_s``.
+        ``mode_switches``, ``path_length_m``, ``time_assisted_s``: :func:`sa_cli.study.analysis.aggregate_cells`
+        on the trials, as ``metrics/assistance_means`` of `sa stats summarize`.
     """
+    # Function-level import: sa_cli.study.analysis imports sa_cli.stats (see subject_means).
+    from sa_cli.study.analysis import aggregate_cells
+    from sa_cli.study.spec import DesignSpec
+
     t = trials[~trials["stage"].isin(list(exclude_stages))].copy()
     t["assistance"] = assistance_label(t["stage"], t["assistance"])
-    keys = ["subject", "group", "interface", "assistance"]
-    g = t.groupby(keys, observed=True, sort=True)
     cols = ["completion_time_s", "mode_switches", "path_length_m", "time_assisted_s"]
-    out = g[cols].mean()
-    out.insert(0, "n_trials", g.size())
-    return out.reset_index()
+    return aggregate_cells(t, cols, DesignSpec(subject="subject", within=("assistance",)),
+                           by=["group", "interface"])
