@@ -33,7 +33,7 @@ from sa_cli.algorithms.inference import (
 from sa_cli.config import build_config
 from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import check_writable, incomplete_studies, run_directory, write_json, write_manifest, write_table
-from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_label_names
+from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_labels
 
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
 
@@ -159,6 +159,15 @@ def trial_rows(trials: Sequence[Any], betas: np.ndarray, rate: float) -> pd.Data
     return pd.DataFrame(rows)
 
 
+_LABEL_NAMES = ("unknown", "uncertain", "correct_confident", "incorrect_confident")
+
+
+def _strings(values: Sequence[str] | np.ndarray) -> Any:
+    """`values` as pandas' default string array: a column of N rows is ``_strings(distinct).take(codes)``,
+    the same values and dtype as a column of N Python strings, without converting N objects."""
+    return pd.array(np.asarray(values, dtype=object), dtype=pd.Series(np.array([""], dtype=object)).dtype)
+
+
 def method_tables(
     name: str, res: MethodResult, batch: TrialBatch, trials: Sequence[Any], cfg: InferenceConfig
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -170,7 +179,7 @@ def method_tables(
     true_goal = batch.true_goal[b_idx, k_idx]
     pred = res.predicted_goal[b_idx, k_idx]
     conf = res.confidence[b_idx, k_idx]
-    ids = np.array([tr.trial_id for tr in trials], dtype=object)
+    ids = _strings([tr.trial_id for tr in trials])
     if res.probabilistic:
         p_all = res.probs_or_scores[b_idx, k_idx]
         p_true = np.where(true_goal >= 0, p_all[np.arange(b_idx.size), np.maximum(true_goal, 0)], np.nan)
@@ -178,20 +187,26 @@ def method_tables(
     else:
         p_true = np.full(b_idx.size, np.nan)
         logloss = np.full(b_idx.size, np.nan)
-    label = step_label_names(true_goal, pred, conf, cfg.confidence_threshold)
+    lab = step_labels(true_goal, pred, conf, cfg.confidence_threshold)  # as `step_label_names`, by code
+    label = _strings(_LABEL_NAMES).take(np.where(~lab["known"], 0, np.where(lab["uncertain"], 1, np.where(
+        lab["correct_confident"], 2, 3))))
+    method = _strings([name])
     predictions = pd.DataFrame({
-        "trial_id": ids[b_idx], "method": name, "step": k_idx.astype(np.int64), "t": t, "frac": frac,
+        "trial_id": ids.take(b_idx), "method": method.take(np.zeros(b_idx.size, np.intp)),
+        "step": k_idx.astype(np.int64), "t": t, "frac": frac,
         "true_goal": true_goal.astype(np.int64), "pred_goal": pred.astype(np.int64), "confidence": conf,
         "alpha": blend_alpha(conf, cfg.blend), "p_true": p_true, "logloss": logloss, "label": label,
     })
     mask = batch.valid[:, :, None] & batch.goal_mask[:, None, :]
     bb, kk, gg = np.nonzero(mask)
-    names = np.empty((batch.n_trials, max(batch.n_goals_max, 1)), dtype=object)
+    n_g = max(batch.n_goals_max, 1)
+    names = np.full((batch.n_trials, n_g), "", dtype=object)
     for i, tr in enumerate(trials):
         names[i, : len(tr.goal_names)] = tr.goal_names
     beliefs = pd.DataFrame({
-        "trial_id": ids[bb], "method": name, "step": kk.astype(np.int64), "t": batch.t[bb, kk],
-        "goal": gg.astype(np.int64), "goal_name": names[bb, gg], "p": res.probs_or_scores[bb, kk, gg],
+        "trial_id": ids.take(bb), "method": method.take(np.zeros(bb.size, np.intp)), "step": kk.astype(np.int64),
+        "t": batch.t[bb, kk], "goal": gg.astype(np.int64), "goal_name": _strings(names.ravel()).take(bb * n_g + gg),
+        "p": res.probs_or_scores[bb, kk, gg],
     })
     return beliefs, predictions
 
