@@ -13,12 +13,16 @@ import typer
 
 from sa_cli.commands._common import (
     ConfigOpt,
+    ExecutorOpt,
     ForceOpt,
     JsonOpt,
     QuietOpt,
+    SchedulerOpt,
     SetOpt,
     VerboseOpt,
+    WorkersOpt,
     console,
+    executor_option,
     info,
     print_json,
     print_records,
@@ -143,6 +147,9 @@ def docking(
     set_: SetOpt = None,
     force: ForceOpt = False,
     strict: StrictOpt = False,
+    workers: WorkersOpt = 1,
+    executor_kind: ExecutorOpt = "process",
+    scheduler: SchedulerOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -161,13 +168,20 @@ def docking(
     the camera height and up axis (the record's ground and pose_source say so).
 
     Example:  sa perceive docking scenes/scene_0000_v+00.npz --ground-from-cloud --json
+
+    Many clouds run on --workers processes or --executor dask (docs/parallel.md); the records and PNGs
+    are the same, in the order of the clouds.
+
+    Example:  sa perceive docking scenes/*.npz --out docking.json --workers 2
     """
     from sa_cli.algorithms.perception.docking import DockingConfig
     from sa_cli.config import build_config, replace
     from sa_cli.outputs import check_writable
+    from sa_cli.parallel import resolve
     from sa_cli.pipelines.perceive import dock_clouds, plot_top_view, write_results
 
     set_verbosity(quiet, verbose)
+    ex = resolve(workers, executor_option(executor_kind, workers, scheduler))
     cfg = build_config(DockingConfig, section="docking", path=config, overrides=set_)
     if camera_height is not None:
         cfg = replace(cfg, camera_height=camera_height)
@@ -180,7 +194,7 @@ def docking(
     with bar:
         records, failures, raw = dock_clouds(clouds, cfg, units=units, topic=topic, index=index, time=time,
                                              on_progress=advance, use_transform=use_transform,
-                                             ground_from_cloud=ground_from_cloud)
+                                             ground_from_cloud=ground_from_cloud, ex=ex, keep_raw=png is not None)
     _require_some(records, failures)
     _warn_records(records)
     if out is not None:

@@ -9,12 +9,16 @@ import typer
 
 from sa_cli.commands._common import (
     ConfigOpt,
+    ExecutorOpt,
     ForceOpt,
     JsonOpt,
     QuietOpt,
+    SchedulerOpt,
     SetOpt,
     VerboseOpt,
+    WorkersOpt,
     echo,
+    executor_option,
     info,
     print_json,
     print_records,
@@ -57,6 +61,9 @@ def grasps(
     strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero when any cloud fails.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    workers: WorkersOpt = 1,
+    executor_kind: ExecutorOpt = "process",
+    scheduler: SchedulerOpt = None,
     json_: JsonOpt = False,
     force: ForceOpt = False,
     quiet: QuietOpt = False,
@@ -70,11 +77,18 @@ def grasps(
     Example: sa perceive grasps objects/objects_0000.npz --out grasps.json
 
     Example: sa perceive grasps "trial.mcap#/camera/points@0" --base-frame j2s7s300_link_base -o g.json
+
+    Many clouds run on --workers processes or --executor dask (docs/parallel.md), with the same records
+    in the order of the clouds.
+
+    Example: sa perceive grasps objects/*.npz --out grasps.json --workers 2
     """
     from sa_cli.outputs import check_writable
+    from sa_cli.parallel import resolve
     from sa_cli.pipelines import perceive_grasps as pg
 
     set_verbosity(quiet, verbose)
+    ex = resolve(workers, executor_option(executor_kind, workers, scheduler))
     if out is not None:
         check_writable(out, force)
     cfg = _config(config, set_, classifier)
@@ -85,7 +99,7 @@ def grasps(
     bar, advance = progress_callback("Grasps", len(clouds))
     with bar:
         records, failures = pg.grasp_clouds(clouds, cfg, mlp, base_from_sensor=transform, base_frame=base_frame,
-                                            on_progress=advance)
+                                            on_progress=advance, ex=ex)
     for spec, message in failures:
         warn(f"{spec}: {message}")
     if not records:

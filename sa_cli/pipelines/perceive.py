@@ -14,7 +14,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -42,6 +42,9 @@ from sa_cli.outputs import (
 )
 from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec, read_cloud
 from sa_cli.replay.tf import TransformError
+
+if TYPE_CHECKING:
+    from sa_cli.parallel import ExecutorConfig
 
 Progress = Callable[[int], None] | None
 
@@ -179,7 +182,8 @@ def ground_record(est: GroundEstimate) -> dict[str, Any]:
 def dock_clouds(
     specs: Sequence[str | Path], cfg: DockingConfig, *, units: str = "auto", topic: str | None = None,
     index: int | None = None, time: float | None = None, on_progress: Progress = None,
-    use_transform: bool = True, ground_from_cloud: bool = False,
+    use_transform: bool = True, ground_from_cloud: bool = False, ex: ExecutorConfig | None = None,
+    keep_raw: bool = True,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]], list[tuple[Cloud, DockingResult]]]:
     """Detect docking locations in each cloud.
 
@@ -196,58 +200,80 @@ def dock_clouds(
     give the pose. Whenever no location is found the record's ``no_locations_reason`` says why, and so
     does a warning.
 
+    Each cloud is one item of `sa_cli.parallel.map_ordered` on `ex` (default: this process); results come
+    back in the order of `specs`, identical however they ran.
+
+    Args:
+        keep_raw: return the clouds and results for plotting (False: an empty list, nothing large is sent
+            back from the workers).
+
     Returns:
-        (records, failures, [(cloud, result)] for plotting).
+        (records, failures, [(cloud, result)] for plotting, in the order of the records).
     """
+    from functools import partial
+
+    from sa_cli.parallel import map_ordered
+
+    one = partial(_dock_one, cfg=cfg, units=units, topic=topic, index=index, time=time,
+                  use_transform=use_transform, ground_from_cloud=ground_from_cloud, keep_raw=keep_raw)
     records, failures, raw = [], [], []
-    for spec in specs:
-        try:
-            cloud = load_cloud(spec, topic=topic, index=index, time=time, units=units)
-            ccfg, source, notes = cfg, "config", []
-            pose = cloud.meta.get("world_from_camera") if use_transform and not ground_from_cloud else None
-            ground = estimate_ground(cloud.xyz, cfg) if ground_from_cloud else None
-            if ground is not None and ground.kind == "floor":
-                ccfg = config_replace(cfg, camera_height=float(ground.camera_height),
-                                      up_axis=tuple(float(v) for v in ground.up_axis))
-                source = "ground-from-cloud"
-            elif ground is not None:
-                hint = ""
-                if ground.kind == "table_top":
-                    hint = (" (the table top gives the up axis: --set 'docking.up_axis=["
-                            + ", ".join(f"{v:.3f}" for v in ground.up_axis) + "]')")
-                notes.append(f"{ground.reason}; the clearance test needs the floor, so the configured pose "
-                             f"(camera {cfg.camera_height} m up, up axis {list(cfg.up_axis)}) was used: "
-                             f"{POSE_OPTIONS}{hint}")
-            elif pose is not None:
-                source = "world_from_camera"
-            elif use_transform and cfg.ground_frame and is_recording(path := parse_cloud_spec(str(spec))[0]):
-                try:
-                    pose = cloud_pose_from_tf(path, cloud, cfg.ground_frame)
-                    source = f"tf {cfg.ground_frame} <- {cloud.frame_id}"
-                except TransformError as exc:
-                    notes.append(f"camera height {cfg.camera_height} m from the config: {exc.message}")
-            if pose is not None:
-                h, up = camera_pose_from_transform(pose)
-                ccfg = config_replace(cfg, camera_height=h, up_axis=tuple(float(v) for v in up))
-            res = detect_docking(cloud.xyz, ccfg)
-            record = docking_record(cloud, res, ccfg, source)
-            if ground is not None:
-                record["ground"] = ground_record(ground)
-            if res.why:
-                seen = f" ({ground.reason})" if ground is not None and ground.kind == "floor" else ""
-                if ground is None and source == "config":
-                    seen = (" — the pose is the configured one (no pose stored with the cloud); "
-                            "--ground-from-cloud estimates it from the floor")
-                notes.append(f"no docking location: {res.why}{seen}")
-            if notes:
-                record["warnings"] = [*record.get("warnings", []), *notes]
-            records.append(record)
-            raw.append((cloud, res))
-        except SaError as exc:
-            failures.append((str(spec), str(exc)))
-        if on_progress:
-            on_progress(1)
+    for ok, first, second in map_ordered(one, [str(s) for s in specs], ex, on_done=on_progress):
+        if ok:
+            records.append(first)
+            if second is not None:
+                raw.append(second)
+        else:
+            failures.append((first, second))
     return records, failures, raw
+
+
+def _dock_one(spec: str, *, cfg: DockingConfig, units: str, topic: str | None, index: int | None,
+              time: float | None, use_transform: bool, ground_from_cloud: bool, keep_raw: bool,
+              ) -> tuple[bool, Any, Any]:
+    """One cloud of `dock_clouds`: (True, record, (cloud, result) or None) or (False, spec, error message)."""
+    try:
+        cloud = load_cloud(spec, topic=topic, index=index, time=time, units=units)
+        ccfg, source, notes = cfg, "config", []
+        pose = cloud.meta.get("world_from_camera") if use_transform and not ground_from_cloud else None
+        ground = estimate_ground(cloud.xyz, cfg) if ground_from_cloud else None
+        if ground is not None and ground.kind == "floor":
+            ccfg = config_replace(cfg, camera_height=float(ground.camera_height),
+                                  up_axis=tuple(float(v) for v in ground.up_axis))
+            source = "ground-from-cloud"
+        elif ground is not None:
+            hint = ""
+            if ground.kind == "table_top":
+                hint = (" (the table top gives the up axis: --set 'docking.up_axis=["
+                        + ", ".join(f"{v:.3f}" for v in ground.up_axis) + "]')")
+            notes.append(f"{ground.reason}; the clearance test needs the floor, so the configured pose "
+                         f"(camera {cfg.camera_height} m up, up axis {list(cfg.up_axis)}) was used: "
+                         f"{POSE_OPTIONS}{hint}")
+        elif pose is not None:
+            source = "world_from_camera"
+        elif use_transform and cfg.ground_frame and is_recording(path := parse_cloud_spec(str(spec))[0]):
+            try:
+                pose = cloud_pose_from_tf(path, cloud, cfg.ground_frame)
+                source = f"tf {cfg.ground_frame} <- {cloud.frame_id}"
+            except TransformError as exc:
+                notes.append(f"camera height {cfg.camera_height} m from the config: {exc.message}")
+        if pose is not None:
+            h, up = camera_pose_from_transform(pose)
+            ccfg = config_replace(cfg, camera_height=h, up_axis=tuple(float(v) for v in up))
+        res = detect_docking(cloud.xyz, ccfg)
+        record = docking_record(cloud, res, ccfg, source)
+        if ground is not None:
+            record["ground"] = ground_record(ground)
+        if res.why:
+            seen = f" ({ground.reason})" if ground is not None and ground.kind == "floor" else ""
+            if ground is None and source == "config":
+                seen = (" — the pose is the configured one (no pose stored with the cloud); "
+                        "--ground-from-cloud estimates it from the floor")
+            notes.append(f"no docking location: {res.why}{seen}")
+        if notes:
+            record["warnings"] = [*record.get("warnings", []), *notes]
+        return True, record, ((cloud, res) if keep_raw else None)
+    except SaError as exc:
+        return False, str(spec), str(exc)
 
 
 LOCATION_COLUMNS = ["cloud", "id", "structure_id", "shape", "edge", "x", "y", "z", "yaw_deg", "status", "safe",

@@ -12,7 +12,7 @@ import json
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -37,6 +37,9 @@ from sa_cli.errors import CloudError, ConfigError, LogFormatError, SchemaError
 from sa_cli.outputs import to_jsonable, write_json
 
 FORMAT = "sa-grasps/1"
+if TYPE_CHECKING:
+    from sa_cli.parallel import ExecutorConfig
+
 Progress = Callable[[int], None] | None
 SceneItem = tuple[int, dict[str, Any], np.ndarray, np.ndarray]
 
@@ -197,21 +200,37 @@ def grasp_clouds(
     base_from_sensor: np.ndarray | None = None,
     base_frame: str | None = None,
     on_progress: Progress = None,
+    ex: ExecutorConfig | None = None,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
     """`cloud_record` over many clouds, continuing past bad ones.
+
+    Each cloud is one item of `sa_cli.parallel.map_ordered` on `ex` (default: this process): the records
+    are the same and in the order of `specs` however they ran.
 
     Returns:
         (records, failures as (spec, message)).
     """
+    from functools import partial
+
+    from sa_cli.parallel import map_ordered
+
+    one = partial(_grasp_one, cfg=cfg, mlp=mlp, base_from_sensor=base_from_sensor, base_frame=base_frame)
     records, failures = [], []
-    for spec in specs:
-        try:
-            records.append(cloud_record(spec, cfg, mlp, base_from_sensor=base_from_sensor, base_frame=base_frame))
-        except (CloudError, SchemaError, LogFormatError) as exc:
-            failures.append((str(spec), exc.message))
-        if on_progress:
-            on_progress(1)
+    for ok, value in map_ordered(one, list(specs), ex, on_done=on_progress):
+        if ok:
+            records.append(value)
+        else:
+            failures.append(value)
     return records, failures
+
+
+def _grasp_one(spec: str | Path, *, cfg: GraspDetectionConfig, mlp: MlpModel | None,
+               base_from_sensor: np.ndarray | None, base_frame: str | None) -> tuple[bool, Any]:
+    """One cloud of `grasp_clouds`: (True, record) or (False, (spec, message))."""
+    try:
+        return True, cloud_record(spec, cfg, mlp, base_from_sensor=base_from_sensor, base_frame=base_frame)
+    except (CloudError, SchemaError, LogFormatError) as exc:
+        return False, (str(spec), exc.message)
 
 
 def grasps_document(records: list[dict[str, Any]], cfg: GraspDetectionConfig) -> dict[str, Any]:
