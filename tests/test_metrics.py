@@ -115,18 +115,6 @@ def test_subject_and_assistance_means(tmp_path):
     assert list(lab) == ["teleop", "rbii1", "rbii2"]
 
 
-def test_subject_and_assistance_means_are_the_summarize_tables(tmp_path):
-    """One aggregation: the library functions give exactly `sa stats summarize`'s metrics/ tables."""
-    from sa_cli.pipelines.summarize import assistance_cells, inference_cells
-
-    trials, preds = load_run(make_run(tmp_path))
-    tm = trial_metrics(trials, preds)
-    for stages in (("teleop",), ("teleop", "shared")):
-        pd.testing.assert_frame_equal(subject_means(tm, inference_stages=stages),
-                                      inference_cells(tm, inference_stages=stages))
-    pd.testing.assert_frame_equal(assistance_means(trials), assistance_cells(trials))
-
-
 def test_missing_tables_are_schema_errors(tmp_path):
     with pytest.raises(SchemaError, match="missing"):
         load_run(tmp_path)

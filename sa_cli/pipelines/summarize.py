@@ -23,17 +23,17 @@ from sa_cli.pipelines.findings import ALPHA, CLAIMS, FINDING_COLUMNS, check_find
 from sa_cli.pipelines.fit_beta import compare_test
 from sa_cli.stats.metrics import (
     CONFIDENCE_THRESHOLD,
-    METRIC_COLUMNS,
     N_BINS,
     assistance_label,
+    assistance_means,
     binned_metrics,
-    inference_mask,
     load_run,
+    subject_means,
     trial_metrics,
 )
 from sa_cli.stats.posthoc import welch_ttest
 from sa_cli.stats.subjective import likert_summary, likert_wilcoxon
-from sa_cli.study.analysis import aggregate_cells, test_cells
+from sa_cli.study.analysis import test_cells
 from sa_cli.study.spec import DesignSpec
 
 SCENARIO = ["group", "interface", "change_of_intent"]
@@ -44,8 +44,6 @@ METHOD_ORDER = ["amnesic", "memory", "rbii1", "rbii2"]
 #: analysed per scenario (``by``). The same aggregation and tests as `sa study analyze`.
 INFERENCE_DESIGN = DesignSpec(subject="subject", within=("method",))
 ASSIST_DESIGN = DesignSpec(subject="subject", within=("assistance",))
-#: The Fig 6.10 measures of every trial (subject × assistance means).
-ASSIST_METRICS = ["completion_time_s", "mode_switches", "path_length_m", "time_assisted_s"]
 
 #: The dissertation's chapter-6 claims checked on every summarized run (id, text): see
 #: `sa_cli.pipelines.findings.CLAIMS` for their scopes and sources.
@@ -167,8 +165,8 @@ def summarize_run(
     say("metrics")
     tm = trial_metrics(trials, predictions, threshold, **stages)
     bm = binned_metrics(trials, predictions, n_bins, threshold, **stages)
-    sm = inference_cells(tm, scfg.inference_stages, scfg.beta_stage)
-    am = assistance_cells(trials, exclude_stages=(scfg.beta_stage,))
+    sm = subject_means(tm, scfg.inference_stages, SCENARIO, scfg.beta_stage)
+    am = assistance_means(trials, exclude_stages=(scfg.beta_stage,))
     metrics = {"trial_metrics": tm, "binned_metrics": bm, "subject_means": sm, "assistance_means": am}
     inference_reason = assistance_reason = ""
     if sm.empty:
@@ -269,22 +267,6 @@ def _with_omnibus(ph: pd.DataFrame, aov: pd.DataFrame, keys: list[str]) -> pd.Da
     out = ph.merge(om, on=[*keys, "dv"], how="left")
     out["omnibus_significant"] = out["omnibus_p"] < ALPHA
     return out
-
-
-def inference_cells(trial_table: pd.DataFrame, inference_stages: Sequence[str] = ("teleop",),
-                    beta_stage: str = "training") -> pd.DataFrame:
-    """``metrics/subject_means``: one row per subject × scenario × method, means over the inference trials
-    (:func:`sa_cli.stats.metrics.inference_mask`), by the study analysis's :func:`aggregate_cells`."""
-    t = trial_table[inference_mask(trial_table["stage"], inference_stages, beta_stage)]
-    return aggregate_cells(t, METRIC_COLUMNS, INFERENCE_DESIGN, by=SCENARIO)
-
-
-def assistance_cells(trials: pd.DataFrame, exclude_stages: Sequence[str] = ("training",)) -> pd.DataFrame:
-    """``metrics/assistance_means``: one row per subject × group × interface × assistance (teleop / rbii1 /
-    rbii2) of the Fig 6.10 measures, by the study analysis's :func:`aggregate_cells`."""
-    t = trials[~trials["stage"].isin(list(exclude_stages))].copy()
-    t["assistance"] = assistance_label(t["stage"], t["assistance"])
-    return aggregate_cells(t, ASSIST_METRICS, ASSIST_DESIGN, by=ASSIST_SCENARIO)
 
 
 def _scenario_tests(d: pd.DataFrame, dv: str, design: DesignSpec, keys: list[str], posthoc: str,
