@@ -89,6 +89,19 @@ def adjust_pvalues(p: Sequence[float], method: Literal["bonferroni", "holm", "no
     return out
 
 
+def corrected_table(out: pd.DataFrame, padjust: str, removed: Sequence, test: str,
+                    columns: Sequence[str]) -> pd.DataFrame:
+    """Finish a table of pairwise rows: corrected p (``p_corr``, ``p_adjust``), stars, the subjects removed
+    list-wise and the test's name, in ``columns`` order (one tail for the t-tests and the Wilcoxon tests)."""
+    out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)  # type: ignore[arg-type]
+    out["p_adjust"] = padjust
+    out["stars"] = [stars(p) for p in out["p_corr"]]
+    out["n_removed"] = len(removed)
+    out["removed_subjects"] = ",".join(map(str, removed))
+    out["test"] = test
+    return out[list(columns)]
+
+
 def _levels(series: pd.Series) -> list:
     if isinstance(series.dtype, pd.CategoricalDtype):
         return [c for c in series.cat.categories if c in set(series.dropna())]
@@ -210,14 +223,8 @@ def pairwise_ttests_wide(
     if not todo:
         raise StatsError(f"no pairs of levels of {within!r} to test")
     rows = [paired_contrast(complete[a].to_numpy(float), complete[b].to_numpy(float), within, a, b) for a, b in todo]
-    out = pd.DataFrame(rows)
-    out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)
-    out["p_adjust"] = padjust
-    out["stars"] = [stars(p) for p in out["p_corr"]]
-    out["n_removed"] = len(removed)
-    out["removed_subjects"] = ",".join(map(str, removed))
-    out["test"] = f"paired t-test, {padjust} correction" + note
-    return out[PAIRWISE_COLUMNS]
+    return corrected_table(pd.DataFrame(rows), padjust, removed, f"paired t-test, {padjust} correction" + note,
+                           PAIRWISE_COLUMNS)
 
 
 def simple_effects_ttests(
@@ -268,13 +275,9 @@ def simple_effects_ttests(
         parts.append(part)
     out = pd.concat(parts, ignore_index=True)
     out["contrast"] = f"{first} * {second}"
-    out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)
-    out["p_adjust"] = padjust
-    out["stars"] = [stars(p) for p in out["p_corr"]]
-    out["n_removed"] = len(removed)
-    out["removed_subjects"] = ",".join(map(str, removed))
-    out["test"] = f"paired t-test at each level of {first}, {padjust} correction over all {len(out)}"
-    return out[SIMPLE_EFFECT_COLUMNS]
+    return corrected_table(out, padjust, removed,
+                           f"paired t-test at each level of {first}, {padjust} correction over all {len(out)}",
+                           SIMPLE_EFFECT_COLUMNS)
 
 
 def welch_ttest(data: pd.DataFrame, dv: str, between: str, subject: str | None = None) -> pd.DataFrame:

@@ -28,7 +28,7 @@ import pandas as pd
 import scipy.stats
 
 from sa_cli.errors import StatsError
-from sa_cli.stats.posthoc import _levels, adjust_pvalues, stars
+from sa_cli.stats.posthoc import _levels, adjust_pvalues, corrected_table, stars
 
 #: Columns of :func:`likert_summary` (after the grouping columns).
 SUMMARY_COLUMNS = ["n", "median", "mean", "sd", "min", "max"]
@@ -221,14 +221,8 @@ def pairwise_wilcoxon_wide(wide: pd.DataFrame, within: str,
                      "rbc": rbc, "note": note})
     if not rows:
         return pd.DataFrame(columns=PAIRED_WILCOXON_COLUMNS)
-    out = pd.DataFrame(rows)
-    out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)
-    out["p_adjust"] = padjust
-    out["stars"] = [stars(p) for p in out["p_corr"]]
-    out["n_removed"] = len(removed)
-    out["removed_subjects"] = ",".join(map(str, removed))
-    out["test"] = f"Wilcoxon signed-rank, {padjust} correction; {WILCOXON_TIES}"
-    return out[PAIRED_WILCOXON_COLUMNS]
+    return corrected_table(pd.DataFrame(rows), padjust, removed,
+                           f"Wilcoxon signed-rank, {padjust} correction; {WILCOXON_TIES}", PAIRED_WILCOXON_COLUMNS)
 
 
 def friedman(data: pd.DataFrame, dv: str, within: str, subject: str) -> dict:
