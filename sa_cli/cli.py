@@ -9,6 +9,7 @@ escape sequence prints as written.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 import warnings
 from typing import Annotated
@@ -85,10 +86,26 @@ def _register() -> None:
 _register()
 
 
+_SA_DIR = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+
+def _is_ours(category: type[Warning], filename: str) -> bool:
+    """A warning of sa's: its category is ours, or it was raised (or re-emitted) from sa's own code.
+
+    The second covers sa's plain `UserWarning`s, warnings `load_many` re-emits from the readers (those
+    name the recording), and numpy's RuntimeWarnings on a line of sa (an overflow in a fit): printing
+    them with Python's file:line and source line only points at sa's source, not at the input.
+    """
+    return category.__module__.startswith("sa_cli.") or os.path.abspath(filename).startswith(_SA_DIR)
+
+
 def _sa_warning_line(message: Warning | str, category: type[Warning], filename: str, lineno: int,
                      file: object = None, line: str | None = None) -> None:
-    """`sa`'s own warnings (StatsWarning, UnknownTypeWarning, ...) as one `warning:` line, not Python's format."""
-    if category.__module__.startswith("sa_cli."):
+    """`sa`'s own warnings (StatsWarning, UnknownTypeWarning, ...) as one `warning:` line, not Python's format.
+
+    With --debug every warning keeps Python's format (where it was raised).
+    """
+    if _is_ours(category, filename) and not state.debug:
         from sa_cli.commands._common import warn
 
         warn(message)

@@ -225,3 +225,67 @@ def test_log_export_force_removes_leftover_temporaries(one_log: Path, tmp_path: 
     assert _export([str(one_log), "--out", str(out), "--force"]) == 0
     assert not any(p.exists() for p in leftovers) and all(p.exists() for p in unrelated)
     assert out.is_file() and (tmp_path / "x.goals.csv").is_file()
+
+
+# ------------------------------------------------------------------------- warnings and errors: one line each
+
+@pytest.fixture(scope="module")
+def beta_logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    import dataclasses
+
+    from sa_cli.algorithms.inference import InferenceConfig
+    from sa_cli.pipelines.fit_beta_synth import rational_subjects
+    from sa_cli.replay import write_trials
+
+    cfg = InferenceConfig(rbii=dataclasses.replace(InferenceConfig().rbii, theta_window_s=0.1))
+    root = tmp_path_factory.mktemp("fitbeta") / "logs"
+    for tr in rational_subjects([0.6, 2.0], seed=12, n_training=2, n_heldout=0, n_steps=60, cfg=cfg):
+        write_trials(root / f"{tr.trial_id}.mcap", [tr])
+    return root
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_fit_beta_warnings_are_one_line_each(
+    workers: str, beta_logs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    import warnings
+
+    from sa_cli.pipelines import fit_beta as fit_pipeline
+    from sa_cli.replay import load as load_module
+
+    real_fit, real_load = fit_pipeline.fit_betas, load_module.load_trials
+
+    def noisy_fit(*args: Any, **kwargs: Any) -> Any:
+        # what numpy does on a line of sa (an overflow in a fit), in a worker process with --workers 2
+        warnings.warn("overflow encountered in exp", RuntimeWarning, stacklevel=2)
+        return real_fit(*args, **kwargs)
+
+    def noisy_load(*args: Any, **kwargs: Any) -> Any:
+        warnings.warn("rows of varying length, padded with NaN", UserWarning, stacklevel=2)  # a reader's plain one
+        return real_load(*args, **kwargs)
+
+    monkeypatch.setattr(fit_pipeline, "fit_betas", noisy_fit)
+    monkeypatch.setattr(load_module, "load_trials", noisy_load)
+    with pytest.raises(SystemExit) as exc:
+        main(["fit-beta", str(beta_logs), "--set", "rbii.theta_window_s=0.1", "--set", "fit_beta.bootstrap=0",
+              "--workers", workers, "--out", str(tmp_path / "b.csv"), "-q"])
+    assert exc.value.code == 0
+    err = capsys.readouterr().err.splitlines()
+    assert "warning: overflow encountered in exp" in err  # back from the worker, printed by the parent
+    assert "warning: rows of varying length, padded with NaN" in err
+    assert err and all(line.startswith("warning: ") for line in err), err  # no file:line, no source line
+
+
+def test_error_after_a_progress_bar_has_no_blank_line_before_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not a recording")
+    for args in (["log", "export", str(bad), "--out", str(tmp_path / "e.parquet")],
+                 ["fit-beta", str(bad), "--out", str(tmp_path / "b.csv")]):
+        with pytest.raises(SystemExit) as exc:
+            main(args)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1, repr(err)

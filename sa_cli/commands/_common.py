@@ -223,13 +223,22 @@ def print_result(result: Any, failures: Iterable[Any] | None = None) -> None:
     print_json(doc)
 
 
+def bar_hidden() -> bool:
+    """Progress bars are hidden with --quiet and when stderr is not a terminal.
+
+    On a non-interactive console rich's `Progress` draws nothing but prints an empty line when it stops,
+    which put a blank line before the error or result line of piped or logged output.
+    """
+    return state.quiet or not err_console.is_interactive
+
+
 def progress(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
     """Iterate with a rich progress bar on stderr (hidden with --quiet or when not a terminal)."""
     items = list(items) if total is None and not hasattr(items, "__len__") else items
     n = total if total is not None else len(items)  # type: ignore[arg-type]
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=err_console, disable=state.quiet, transient=True,
+        console=err_console, disable=bar_hidden(), transient=True,
     ) as bar:
         task = bar.add_task(esc(description), total=n)
         for item in items:
@@ -248,7 +257,7 @@ def progress_callback(description: str, total: int) -> tuple[Progress, Any]:
     """
     bar = Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=err_console, disable=state.quiet, transient=True,
+        console=err_console, disable=bar_hidden(), transient=True,
     )
     task = bar.add_task(esc(description), total=total)
     return bar, lambda n=1: bar.advance(task, n)

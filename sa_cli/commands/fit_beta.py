@@ -18,6 +18,7 @@ from sa_cli.commands._common import (
     SetOpt,
     VerboseOpt,
     WorkersOpt,
+    bar_hidden,
     clean,
     echo,
     err_console,
@@ -25,7 +26,6 @@ from sa_cli.commands._common import (
     info,
     print_result,
     set_verbosity,
-    state,
     warn,
 )
 
@@ -82,7 +82,7 @@ def fit_beta(
         rcfg = replace(rcfg, stage=stage)
     bar = Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=err_console, disable=state.quiet, transient=True,
+        console=err_console, disable=bar_hidden(), transient=True,
     )
     read_task = bar.add_task("Reading", total=None)
     fit_task = bar.add_task("Fitting β", total=None, visible=False)

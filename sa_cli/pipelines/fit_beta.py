@@ -14,6 +14,7 @@ batched passes (`sa_cli.algorithms.rationality.fit_betas`), and writes
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -163,9 +164,12 @@ def _describe(trials: Sequence[Any], attr: str) -> str:
 
 def _fit_part_job(
     job: tuple[Mapping[Hashable, Sequence[Any]], InferenceConfig, RationalityConfig],
-) -> dict[Hashable, BetaFit]:
+) -> tuple[dict[Hashable, BetaFit], list[tuple[type[Warning], str]]]:
     part, cfg, rcfg = job
-    return fit_betas(part, cfg, rcfg)
+    with warnings.catch_warnings(record=True) as caught:  # a worker's warnings are the parent's to print
+        warnings.simplefilter("default")
+        fits = fit_betas(part, cfg, rcfg)
+    return fits, [(w.category, str(w.message)) for w in caught]
 
 
 def fit_subjects(
@@ -205,8 +209,10 @@ def fit_subjects(
 
     jobs = [({k: training[k] for k in part}, cfg, rcfg) for part in parts]
     out: dict[Hashable, BetaFit] = {}
-    for fits in map_ordered(_fit_part_job, jobs, ex, on_done=advance):
+    for fits, caught in map_ordered(_fit_part_job, jobs, ex, on_done=advance):
         out.update(fits)
+        for category, message in caught:
+            warnings.warn(message, category, stacklevel=2)
     return {k: out[k] for k in keys}
 
 
