@@ -289,3 +289,86 @@ def test_error_after_a_progress_bar_has_no_blank_line_before_it(
         assert exc.value.code == 2
         err = capsys.readouterr().err
         assert err.startswith("error: ") and err.count("\n") == 1, repr(err)
+
+
+# ----------------------------------------------------------------------------------------- sa robot grasp
+
+def test_robot_grasp_two_runs_cannot_mix_and_interrupt_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sa_cli.cli import main as sa_main
+    from sa_cli.pipelines import robot as robot_pipeline
+    from sa_cli.sim.grasp_exec import GraspConfig, SceneObject, top_grasp
+
+    can = SceneObject("can", "cylinder", (0.03, 0.12), (0.55, 0.0, 0.06), mass=0.2)
+    scene = {"objects": [{"object_id": can.object_id, "primitive": can.primitive, "dims": list(can.dims),
+                          "position": list(can.position), "mass": can.mass}]}
+    g = top_grasp(can)
+    grasps = {"objects": [{"object_id": "can", "primitive": "cylinder", "grasps": [
+        {"pose": g.pose.tolist(), "approach": g.approach.tolist(), "width_m": g.width_m, "kind": "top"}]}]}
+    (tmp_path / "scene.json").write_text(json.dumps(scene))
+    (tmp_path / "grasps.json").write_text(json.dumps(grasps))
+    out = tmp_path / "run"
+    cfg = GraspConfig(hold_s=0.5)
+
+    def run(force: bool = False) -> dict[str, Any]:
+        return robot_pipeline.run_grasps(tmp_path / "grasps.json", tmp_path / "scene.json", n_trials=1, cfg=cfg,
+                                         out_dir=out, force=force)
+
+    real = robot_pipeline.write_json
+    monkeypatch.setattr(robot_pipeline, "write_json", _interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        run()
+    assert not out.exists() and _siblings(out) == []
+    monkeypatch.setattr(robot_pipeline, "write_json", _other_run_finishes(out, real))
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        run()
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]
+    monkeypatch.setattr(robot_pipeline, "write_json", real)
+    with pytest.raises(SystemExit) as exc:  # the CLI refuses it in one line, exit 2
+        sa_main(["robot", "grasp", str(tmp_path / "grasps.json"), "--scene", str(tmp_path / "scene.json"),
+                 "--trials", "1", "--out", str(out), "-q"])
+    assert exc.value.code == 2
+    summary = run(force=True)
+    assert sorted(p.name for p in out.iterdir()) == ["grasp_summary.csv", "grasp_trials.csv", "manifest.json",
+                                                     "summary.json"]
+    assert json.loads((out / "summary.json").read_text())["n_trials"] == summary["n_trials"] == 1
+
+
+# -------------------------------------------------------------------------------- sa robot counterfactual
+
+def test_robot_counterfactual_two_runs_cannot_mix_and_interrupt_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import numpy as np
+
+    from sa_cli.pipelines import robot as robot_pipeline
+    from sa_cli.replay import write_trials
+    from sa_cli.sim.study import allocate_subjects, load_design, simulate_subject
+
+    design = load_design(None)
+    slot = allocate_subjects(design, 1)[0]
+    res = simulate_subject(design, slot, np.random.SeedSequence(4).spawn(1)[0], keep_trials=True)
+    teleop = [t for t in res.trials if t.info.stage == "teleop"][:2]
+    for tr in teleop:
+        write_trials(tmp_path / "logs" / f"{tr.trial_id}.mcap", [tr])
+    out = tmp_path / "cf"
+
+    def run(force: bool = False) -> dict[str, Any]:
+        return robot_pipeline.run_counterfactual_logs([tmp_path / "logs"], out_dir=out, force=force)
+
+    real = robot_pipeline.write_json
+    monkeypatch.setattr(robot_pipeline, "write_json", _interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        run()
+    assert not out.exists() and _siblings(out) == []
+    monkeypatch.setattr(robot_pipeline, "write_json", _other_run_finishes(out, real))
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        run()
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]
+    monkeypatch.setattr(robot_pipeline, "write_json", real)
+    with pytest.raises(OutputExistsError):
+        run()
+    summary = run(force=True)
+    assert sorted(p.name for p in out.iterdir()) == ["counterfactual.csv", "manifest.json", "summary.json"]
+    assert (out / "counterfactual.csv").read_text().count("\n") == 1 + summary["n_trials"] == 3

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import ConfigError, SaError, SchemaError, SimulationError
-from sa_cli.outputs import check_writable, to_jsonable, write_json, write_manifest, write_table
+from sa_cli.outputs import check_writable, run_directory, to_jsonable, write_json, write_manifest, write_table
 from sa_cli.replay.trial import Trial
 from sa_cli.safe_names import safe_component
 
@@ -520,7 +520,7 @@ def run_grasps(
         raise ConfigError("--trials must be >= 1")
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
-        check_writable(out / "summary.json", force)
+        check_writable(out, force)  # refuse before running; run_directory checks again before publishing
     world, _ = load_grasp_world(scene_path, cfg)
     if select not in ("all", "first"):
         raise ConfigError(f"--select must be all or first, got {select!r}")
@@ -544,10 +544,11 @@ def run_grasps(
         "hold_s": cfg.hold_s, "elapsed_s": elapsed,
     }
     if out is not None:
-        write_table(pd.DataFrame([asdict(r) for r in results]), out / "grasp_trials.csv", force=force)
-        write_table(pd.DataFrame(rows), out / "grasp_summary.csv", force=force)
-        write_json(out / "summary.json", summary, force=force)
-        write_manifest(out, [grasps_path, scene_path], {"grasp": asdict(cfg), "trials": n_trials}, seed)
+        with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
+            write_table(pd.DataFrame([asdict(r) for r in results]), tmp / "grasp_trials.csv", force=True)
+            write_table(pd.DataFrame(rows), tmp / "grasp_summary.csv", force=True)
+            write_json(tmp / "summary.json", summary, force=True)
+            write_manifest(tmp, [grasps_path, scene_path], {"grasp": asdict(cfg), "trials": n_trials}, seed)
     return summary
 
 
@@ -607,7 +608,7 @@ def run_counterfactual_logs(
     cfg.validate()
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
-        check_writable(out / "summary.json", force)
+        check_writable(out, force)  # refuse before reading; run_directory checks again before publishing
     files = expand_paths(list(paths))
     trials, failures = load_many(files, topic_map=topic_map)
     if strict and failures:
@@ -629,8 +630,9 @@ def run_counterfactual_logs(
         "completion_change_s": r.completion_change_s} for r in results]
     summary.update(failures=[list(f) for f in failures], skipped_trials=skipped, warnings=warns)
     if out is not None:
-        write_table(pd.DataFrame(rows), out / "counterfactual.csv", force=force)
-        write_json(out / "summary.json", summary, force=force)
-        write_manifest(out, files, {"counterfactual": to_jsonable(cfg), "topic_map": topic_map, "stage": stage})
+        with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
+            write_table(pd.DataFrame(rows), tmp / "counterfactual.csv", force=True)
+            write_json(tmp / "summary.json", summary, force=True)
+            write_manifest(tmp, files, {"counterfactual": to_jsonable(cfg), "topic_map": topic_map, "stage": stage})
     summary["trials"] = rows
     return summary
