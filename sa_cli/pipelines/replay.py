@@ -291,6 +291,24 @@ def _length_buckets(n_steps: np.ndarray, ratio: float = 1.25, min_size: int = 32
     return [np.sort(np.asarray(g, np.int64)) for g in groups]
 
 
+def _sub_batch(batch: TrialBatch, trials: Sequence[Any], idx: np.ndarray) -> TrialBatch:
+    """``TrialBatch.from_trials([trials[i] for i in idx])``, array for array, cut from the whole `batch`.
+
+    Both pad a trial the same way (its last pose, zero command, invalid, identity goals), so the rows of
+    `idx` cut to the longest of them and their most goals are that batch, without stacking the trials again.
+    """
+    k, g = int(batch.n_steps[idx].max(initial=0)), int(batch.n_goals[idx].max(initial=0))
+    logged = any(getattr(trials[i], "belief", None) is not None for i in idx.tolist())
+    steps = {name: np.ascontiguousarray(getattr(batch, name)[idx, :k])
+             for name in ("t", "x", "q", "u_h", "dof_mask", "valid", "true_goal")}
+    return TrialBatch(
+        **steps, goals=np.ascontiguousarray(batch.goals[idx, :g]),
+        goal_mask=np.ascontiguousarray(batch.goal_mask[idx, :g]),
+        n_steps=batch.n_steps[idx], n_goals=batch.n_goals[idx],
+        belief=np.ascontiguousarray(batch.belief[idx, :k, :g]) if logged and batch.belief is not None else None,
+    )
+
+
 def replay_tables(
     trials: Sequence[Any],
     cfg: InferenceConfig,
@@ -313,7 +331,7 @@ def replay_tables(
         get_method(m)
     batch = TrialBatch.from_trials(trials)  # the tables index the whole batch, as in `replay_trials`
     n_b, n_k, n_g = batch.goal_mask.shape[0], batch.valid.shape[1], batch.goal_mask.shape[1]
-    subs = [(idx, TrialBatch.from_trials([trials[i] for i in idx.tolist()])) for idx in buckets]
+    subs = [(idx, _sub_batch(batch, trials, idx)) for idx in buckets]
     beliefs, predictions = [], []
     for m in methods:
         probs = np.zeros((n_b, n_k, n_g))

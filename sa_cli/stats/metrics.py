@@ -370,20 +370,28 @@ def human_inference_table(trials: Sequence) -> pd.DataFrame:
         :data:`HUMAN_COLUMNS`: ``frac`` = t / duration, ``true_goal`` the name of the (piecewise) true
         goal at t, ``answer`` the observer's goal name ("" = not sure), ``correct`` and ``unsure``.
     """
-    rows = []
-    for tr in trials:
+    cols: dict[str, list] = {c: [] for c in HUMAN_COLUMNS}
+    for tr in trials:  # whole-array per trial: each prediction's step, true goal and fraction at once
         if not tr.human_predictions or tr.n_steps == 0:
             continue
         dur = tr.duration or 1.0
-        for hp in tr.human_predictions:
-            k = int(np.clip(np.searchsorted(tr.t, hp.t, side="right") - 1, 0, tr.n_steps - 1))
-            g = int(tr.true_goal[k])
-            true_name = tr.goal_names[g] if g >= 0 else ""
-            rows.append({"trial_id": tr.trial_id, "subject": tr.info.subject, "observer": hp.observer,
-                         "t": hp.t, "frac": float(np.clip((hp.t - tr.t[0]) / dur, 0, 1)), "true_goal": true_name,
-                         "answer": hp.goal, "correct": bool(hp.goal) and hp.goal == true_name,
-                         "unsure": not hp.goal})
-    return pd.DataFrame(rows, columns=HUMAN_COLUMNS)
+        t_hp = np.array([hp.t for hp in tr.human_predictions], dtype=float)
+        k = np.clip(np.searchsorted(tr.t, t_hp, side="right") - 1, 0, tr.n_steps - 1)
+        true_names = [tr.goal_names[g] if g >= 0 else "" for g in np.asarray(tr.true_goal)[k].tolist()]
+        answers = [hp.goal for hp in tr.human_predictions]
+        n = len(answers)
+        cols["trial_id"] += [tr.trial_id] * n
+        cols["subject"] += [tr.info.subject] * n
+        cols["observer"] += [hp.observer for hp in tr.human_predictions]
+        cols["t"] += [hp.t for hp in tr.human_predictions]
+        cols["frac"] += np.clip((t_hp - tr.t[0]) / dur, 0, 1).tolist()
+        cols["true_goal"] += true_names
+        cols["answer"] += answers
+        cols["correct"] += [bool(a) and a == g for a, g in zip(answers, true_names, strict=True)]
+        cols["unsure"] += [not a for a in answers]
+    if not cols["trial_id"]:
+        return pd.DataFrame([], columns=HUMAN_COLUMNS)
+    return pd.DataFrame(cols, columns=HUMAN_COLUMNS)
 
 
 def assistance_label(stage: pd.Series, assistance: pd.Series) -> pd.Series:
