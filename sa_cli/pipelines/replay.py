@@ -172,14 +172,26 @@ def method_tables(
     name: str, res: MethodResult, batch: TrialBatch, trials: Sequence[Any], cfg: InferenceConfig
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The beliefs and predictions rows of one method (long, tidy)."""
+    rows = _table_rows(batch)
+    return _tables([name], [_method_columns(res, rows, cfg)], rows, batch, trials)
+
+
+def _table_rows(batch: TrialBatch) -> dict[str, np.ndarray]:
+    """The (trial, step) rows of the predictions and the (trial, step, goal) rows of the beliefs of `batch`."""
     b_idx, k_idx = np.nonzero(batch.valid)
     t = batch.t[b_idx, k_idx]
     duration = batch.t[np.arange(batch.n_trials), np.maximum(batch.n_steps - 1, 0)][b_idx]
+    bb, kk, gg = np.nonzero(batch.valid[:, :, None] & batch.goal_mask[:, None, :])
     frac = np.where(duration > 0, t / np.where(duration > 0, duration, 1.0), 1.0)
-    true_goal = batch.true_goal[b_idx, k_idx]
+    return {"b": b_idx, "k": k_idx, "t": t, "frac": frac,
+            "true_goal": batch.true_goal[b_idx, k_idx], "bb": bb, "kk": kk, "gg": gg}
+
+
+def _method_columns(res: MethodResult, rows: dict[str, np.ndarray], cfg: InferenceConfig) -> dict[str, np.ndarray]:
+    """One method's columns of the predictions (``label`` as a code into `_LABEL_NAMES`) and beliefs (``p``)."""
+    b_idx, k_idx, true_goal = rows["b"], rows["k"], rows["true_goal"]
     pred = res.predicted_goal[b_idx, k_idx]
     conf = res.confidence[b_idx, k_idx]
-    ids = _strings([tr.trial_id for tr in trials])
     if res.probabilistic:
         p_all = res.probs_or_scores[b_idx, k_idx]
         p_true = np.where(true_goal >= 0, p_all[np.arange(b_idx.size), np.maximum(true_goal, 0)], np.nan)
@@ -188,25 +200,41 @@ def method_tables(
         p_true = np.full(b_idx.size, np.nan)
         logloss = np.full(b_idx.size, np.nan)
     lab = step_labels(true_goal, pred, conf, cfg.confidence_threshold)  # as `step_label_names`, by code
-    label = _strings(_LABEL_NAMES).take(np.where(~lab["known"], 0, np.where(lab["uncertain"], 1, np.where(
-        lab["correct_confident"], 2, 3))))
-    method = _strings([name])
+    label = np.where(~lab["known"], 0, np.where(lab["uncertain"], 1, np.where(lab["correct_confident"], 2, 3)))
+    return {"pred_goal": pred.astype(np.int64), "confidence": conf, "alpha": blend_alpha(conf, cfg.blend),
+            "p_true": p_true, "logloss": logloss, "label": label,
+            "p": res.probs_or_scores[rows["bb"], rows["kk"], rows["gg"]]}
+
+
+def _tables(
+    names: Sequence[str], columns: Sequence[dict[str, np.ndarray]], rows: dict[str, np.ndarray], batch: TrialBatch,
+    trials: Sequence[Any],
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The beliefs and predictions tables of the methods `names` (their `_method_columns`), one after the other:
+    the rows of ``pd.concat`` of one table per method, each string column taken once from its distinct values."""
+    m = len(names)
+    ids, method = _strings([tr.trial_id for tr in trials]), _strings(list(names))
+    b_idx, k_idx, bb, kk, gg = rows["b"], rows["k"], rows["bb"], rows["kk"], rows["gg"]
+
+    def stack(key: str) -> np.ndarray:
+        return np.concatenate([c[key] for c in columns])
+
     predictions = pd.DataFrame({
-        "trial_id": ids.take(b_idx), "method": method.take(np.zeros(b_idx.size, np.intp)),
-        "step": k_idx.astype(np.int64), "t": t, "frac": frac,
-        "true_goal": true_goal.astype(np.int64), "pred_goal": pred.astype(np.int64), "confidence": conf,
-        "alpha": blend_alpha(conf, cfg.blend), "p_true": p_true, "logloss": logloss, "label": label,
+        "trial_id": ids.take(np.tile(b_idx, m)), "method": method.take(np.repeat(np.arange(m), b_idx.size)),
+        "step": np.tile(k_idx.astype(np.int64), m), "t": np.tile(rows["t"], m), "frac": np.tile(rows["frac"], m),
+        "true_goal": np.tile(rows["true_goal"].astype(np.int64), m), "pred_goal": stack("pred_goal"),
+        "confidence": stack("confidence"), "alpha": stack("alpha"), "p_true": stack("p_true"),
+        "logloss": stack("logloss"), "label": _strings(_LABEL_NAMES).take(stack("label")),
     })
-    mask = batch.valid[:, :, None] & batch.goal_mask[:, None, :]
-    bb, kk, gg = np.nonzero(mask)
     n_g = max(batch.n_goals_max, 1)
-    names = np.full((batch.n_trials, n_g), "", dtype=object)
+    goal_names = np.full((batch.n_trials, n_g), "", dtype=object)
     for i, tr in enumerate(trials):
-        names[i, : len(tr.goal_names)] = tr.goal_names
+        goal_names[i, : len(tr.goal_names)] = tr.goal_names
     beliefs = pd.DataFrame({
-        "trial_id": ids.take(bb), "method": method.take(np.zeros(bb.size, np.intp)), "step": kk.astype(np.int64),
-        "t": batch.t[bb, kk], "goal": gg.astype(np.int64), "goal_name": _strings(names.ravel()).take(bb * n_g + gg),
-        "p": res.probs_or_scores[bb, kk, gg],
+        "trial_id": ids.take(np.tile(bb, m)), "method": method.take(np.repeat(np.arange(m), bb.size)),
+        "step": np.tile(kk.astype(np.int64), m), "t": np.tile(batch.t[bb, kk], m),
+        "goal": np.tile(gg.astype(np.int64), m),
+        "goal_name": _strings(goal_names.ravel()).take(np.tile(bb * n_g + gg, m)), "p": stack("p"),
     })
     return beliefs, predictions
 
@@ -262,16 +290,16 @@ def replay_trials(
     # per-trial overrides: β for RBII-2, interface tables for argall-bayes; the others use the config
     params = {"rbii2": MethodParams(beta=None if betas is None else np.asarray(betas, float)),
               "argall-bayes": MethodParams(confusion=confusion)}
-    beliefs, predictions, results = [], [], {}
+    rows = _table_rows(batch)
+    columns, results = [], {}
     for m in methods:
         res = run_method(m, batch, cfg, params.get(m))
-        b, p = method_tables(m, res, batch, trials, cfg)
-        beliefs.append(b)
-        predictions.append(p)
+        columns.append(_method_columns(res, rows, cfg))
         results[m] = res
         if on_progress:
             on_progress(1)
-    return pd.concat(beliefs, ignore_index=True), pd.concat(predictions, ignore_index=True), results, batch
+    beliefs, predictions = _tables(methods, columns, rows, batch, trials)
+    return beliefs, predictions, results, batch
 
 
 def _length_buckets(n_steps: np.ndarray, ratio: float = 1.25, min_size: int = 32) -> list[np.ndarray]:
@@ -332,7 +360,8 @@ def replay_tables(
     batch = TrialBatch.from_trials(trials)  # the tables index the whole batch, as in `replay_trials`
     n_b, n_k, n_g = batch.goal_mask.shape[0], batch.valid.shape[1], batch.goal_mask.shape[1]
     subs = [(idx, _sub_batch(batch, trials, idx)) for idx in buckets]
-    beliefs, predictions = [], []
+    rows = _table_rows(batch)
+    columns = []
     for m in methods:
         probs = np.zeros((n_b, n_k, n_g))
         pred = np.full((n_b, n_k), -1, np.int64)
@@ -352,12 +381,10 @@ def replay_tables(
                 if log_probs is None:
                     log_probs = np.full((n_b, n_k, n_g), -np.inf)
                 log_probs[idx, :k, :g] = res.log_probs
-        b, p = method_tables(m, MethodResult(probs, pred, conf, probabilistic, log_probs), batch, trials, cfg)
-        beliefs.append(b)
-        predictions.append(p)
+        columns.append(_method_columns(MethodResult(probs, pred, conf, probabilistic, log_probs), rows, cfg))
         if on_progress:
             on_progress(1)
-    return pd.concat(beliefs, ignore_index=True), pd.concat(predictions, ignore_index=True)
+    return _tables(methods, columns, rows, batch, trials)
 
 
 def replay(
