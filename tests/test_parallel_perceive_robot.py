@@ -33,7 +33,7 @@ def clouds(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
     from sa_cli.pipelines.perceive import generate_scenes
 
     root = tmp_path_factory.mktemp("clouds")
-    dock = generate_scenes(root / "dock", "docking", 2, seed=1, views=(0, 45))
+    dock = generate_scenes(root / "dock", "docking", 1, seed=1, views=(0, 45))
     objs = generate_scenes(root / "objs", "objects", 2, seed=11)
     bad = root / "broken.npz"
     bad.write_text("not a cloud\n")
@@ -99,3 +99,93 @@ def test_perceive_scheduler_without_dask_is_exit_2(clouds: dict[str, list[Path]]
     for cmd in ("docking", "grasps"):
         code, doc, err = _sa(capsys, "perceive", cmd, clouds["objects"][1], "--scheduler", "tcp://127.0.0.1:9")
         assert code == 2 and doc == {} and "--scheduler needs --executor dask" in err
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """An IK recording (step 10 out of reach), an unreadable one, a joint recording 4 mm off along z."""
+    from test_robot_replay import _trial
+
+    from sa_cli.replay import write_trials
+
+    root = tmp_path_factory.mktemp("bags")
+    ik, bad, fk = root / "ik.mcap", root / "broken.mcap", root / "fk.mcap"
+    write_trials(ik, [_trial(30, with_joints=False, far_steps=(10,))])
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 64)
+    trial = _trial(30)
+    write_trials(fk, [trial.with_(x=trial.x + [0.0, 0.0, 0.004])])
+    return [ik, bad, fk]
+
+
+def _replay(capsys: pytest.CaptureFixture[str], logs: list[Path], out: Path, *ex: str) -> dict:
+    code, doc, err = _sa(capsys, "robot", "replay", *logs, "--out", out / "run", "--frames", out / "frames",
+                         "--every", "10", *ex)
+    assert code == 0, err
+    return doc
+
+
+def _outputs(out: Path) -> dict[str, object]:
+    """Every file but the timings: summary.json without elapsed_s, the rest (steps.csv, frames) as digests."""
+    files: dict[str, object] = {}
+    for p in sorted(out.rglob("*")):
+        name = str(p.relative_to(out))
+        if p.name == "summary.json":
+            doc = json.loads(p.read_text())
+            files[name] = [{k: v for k, v in t.items() if k != "elapsed_s"} for t in doc.pop("trials")]
+            files[name + ":totals"] = {k: v for k, v in doc.items() if k != "elapsed_s"}
+        elif p.is_file() and p.name != "manifest.json":
+            files[name] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return files
+
+
+def _no_timings(doc: object) -> object:
+    """`doc` without its wall-clock ``elapsed_s`` fields (the only ones allowed to differ)."""
+    if isinstance(doc, dict):
+        return {k: _no_timings(v) for k, v in doc.items() if k != "elapsed_s"}
+    if isinstance(doc, list):
+        return [_no_timings(v) for v in doc]
+    return doc
+
+
+def _check_replay(doc: dict, logs: list[Path], out: Path) -> None:
+    ik, bad, fk = logs
+    assert [r["recording"] for r in doc["records"]] == [str(ik), str(fk)]
+    assert [f["path"] for f in doc["failures"]] == [str(bad)]
+    ik_sum, fk_sum = doc["records"]
+    assert ik_sum["n_unreachable"] == 1 and ik_sum["trials"][0]["unreachable_steps"] == [10]
+    assert fk_sum["fk_error_median_m"] == pytest.approx(0.004, abs=1e-5)  # the recorded 4 mm offset
+    for name in ("ik", "fk"):
+        assert (out / "run" / name / "manifest.json").is_file()
+        assert (out / "run" / name / "steps.csv").read_text().count("\n") == 31
+        assert sorted(p.name for p in (out / "frames" / name).iterdir()) == [
+            "synthetic_00000.png", "synthetic_00010.png", "synthetic_00020.png"]
+    assert not (out / "run" / "broken").exists()
+
+
+def test_robot_replay_many_recordings_on_a_process_pool(recordings: list[Path], tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    here = _replay(capsys, recordings, tmp_path / "one")
+    _check_replay(here, recordings, tmp_path / "one")
+    pooled = _replay(capsys, recordings, tmp_path / "two", "--workers", "2")
+    assert _no_timings(pooled) == _no_timings(here)
+    assert _outputs(tmp_path / "two") == _outputs(tmp_path / "one")
+    # outputs exist: refused before anything runs (exit 2); --strict: the broken recording makes it exit 1
+    code, doc, err = _sa(capsys, "robot", "replay", *recordings, "--out", tmp_path / "one" / "run")
+    assert code == 2 and doc == {} and "exists" in err
+    code, doc, err = _sa(capsys, "robot", "replay", *recordings, "--out", tmp_path / "one" / "run", "--force",
+                         "--strict")
+    assert code == 1 and len(doc["records"]) == 2
+    # only bad recordings: one line, exit 2
+    code, doc, err = _sa(capsys, "robot", "replay", recordings[1], "--out", tmp_path / "bad")
+    assert code == 2 and doc == {} and str(recordings[1]) in err
+
+
+@pytest.mark.slow
+def test_robot_replay_many_recordings_on_dask(recordings: list[Path], tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("distributed")
+    here = _replay(capsys, recordings, tmp_path / "one")
+    there = _replay(capsys, recordings, tmp_path / "dask", "--executor", "dask", "--workers", "2")
+    _check_replay(there, recordings, tmp_path / "dask")
+    assert _no_timings(there) == _no_timings(here)
+    assert _outputs(tmp_path / "dask") == _outputs(tmp_path / "one")

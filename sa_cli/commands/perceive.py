@@ -172,7 +172,7 @@ def docking(
     Many clouds run on --workers processes or --executor dask (docs/parallel.md); the records and PNGs
     are the same, in the order of the clouds.
 
-    Example:  sa perceive docking scenes/*.npz --out docking.json --workers 2
+    Example:  sa perceive docking scenes/*.npz --out docking_all.json --workers 2
     """
     from sa_cli.algorithms.perception.docking import DockingConfig
     from sa_cli.config import build_config, replace

@@ -81,7 +81,7 @@ def grasps(
     Many clouds run on --workers processes or --executor dask (docs/parallel.md), with the same records
     in the order of the clouds.
 
-    Example: sa perceive grasps objects/*.npz --out grasps.json --workers 2
+    Example: sa perceive grasps objects/*.npz --out grasps_all.json --workers 2
     """
     from sa_cli.outputs import check_writable
     from sa_cli.parallel import resolve

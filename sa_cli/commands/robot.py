@@ -9,20 +9,25 @@ import typer
 
 from sa_cli.commands._common import (
     ConfigOpt,
+    ExecutorOpt,
     ForceOpt,
     JsonOpt,
     MapOpt,
     QuietOpt,
+    SchedulerOpt,
     SetOpt,
     VerboseOpt,
+    WorkersOpt,
+    executor_option,
     info,
     print_json,
+    print_records,
     print_result,
     progress_callback,
     set_verbosity,
     warn,
 )
-from sa_cli.errors import ConfigError
+from sa_cli.errors import CheckFailed, ConfigError, LogFormatError
 
 app = typer.Typer(
     no_args_is_help=True,
@@ -39,51 +44,84 @@ def _fmt(value: object, spec: str = ".4f") -> str:
 
 @app.command("replay")
 def replay_cmd(
-    log: Annotated[Path, typer.Argument(help="A recording (MCAP, ROS1 .bag, ROS2 bag directory).")],
+    logs: Annotated[list[Path], typer.Argument(help="Recordings (MCAP, ROS1 .bag, ROS2 bag directory).")],
     topic_map: MapOpt = "auto",
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default robot_<name>).")] = None,
-    frames: Annotated[Path | None, typer.Option("--frames", help="Write PNG frames (tiny renderer) here.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default robot_<name>; with "
+                                                                  "several recordings robot_replay/<name>/).")] = None,
+    frames: Annotated[Path | None, typer.Option("--frames", help="Write PNG frames (tiny renderer) here "
+                                                                  "(with several recordings: <name>/ in it).")] = None,
     every: Annotated[int, typer.Option("--every", min=1, help="Render every N-th step.")] = 10,
     arm: Annotated[str | None, typer.Option("--arm", help="Arm model: auto, j2s7s300, mico.")] = None,
     scene: Annotated[Path | None, typer.Option("--scene", help="Object-scene JSON for scene collisions.")] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     force: ForceOpt = False,
+    strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero when any recording fails.")] = False,
+    workers: WorkersOpt = 1,
+    executor_kind: ExecutorOpt = "process",
+    scheduler: SchedulerOpt = None,
     json_: JsonOpt = False,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
 ) -> None:
-    """Replay a recorded trial on the arm model: joint states when recorded, else IK on the path.
+    """Replay recorded trials on the arm model: joint states when recorded, else IK on the path.
 
     Writes steps.csv (per step) and summary.json (fk_error_median_m, fk_error_max_m, IK failures,
-    joint-limit and collision events).
+    joint-limit and collision events) for each recording: into --out for one recording, into
+    --out/<name>/ for several. A recording that cannot be read is listed and the others go on. Many
+    recordings run on --workers processes or --executor dask (docs/parallel.md) with the same outputs.
 
     Example:  sa robot replay trial.bag --frames frames --every 20 --out replay
+
+    Example:  sa robot replay study/logs/S01_task2_*.mcap --out replays --workers 2
     """
     from sa_cli.config import build_config
-    from sa_cli.pipelines.robot import RobotReplayConfig, replay_log
+    from sa_cli.parallel import resolve
+    from sa_cli.pipelines.robot import RobotReplayConfig, replay_logs
 
     set_verbosity(quiet, verbose)
+    ex = resolve(workers, executor_option(executor_kind, workers, scheduler))
     overrides = list(set_ or []) + ([f"arm={arm}"] if arm else [])
     cfg = build_config(RobotReplayConfig, section="robot", path=config, overrides=overrides)
-    out_dir = out if out is not None else Path(f"robot_{log.stem or log.name}")
-    bar, advance = progress_callback("Replaying", 0)
+    if out is not None:
+        out_dir = out
+    elif len(logs) == 1:
+        out_dir = Path(f"robot_{logs[0].stem or logs[0].name}")
+    else:
+        out_dir = Path("robot_replay")
+    bar, advance = progress_callback("Replaying", len(logs))
     with bar:
-        summary = replay_log(log, out_dir=out_dir, topic_map=topic_map, frames_dir=frames, every=every, cfg=cfg,
-                             scene_path=scene, force=force, on_progress=advance)
+        summaries, failures = replay_logs(logs, out_dir=out_dir, topic_map=topic_map, frames_dir=frames,
+                                          every=every, cfg=cfg, scene_path=scene, force=force, on_progress=advance,
+                                          ex=ex)
+    for path, message in failures:
+        warn(f"skipped {path}: {message}")
+    if not summaries:
+        if len(failures) == 1:
+            raise LogFormatError(failures[0][1], failures[0][0])
+        raise LogFormatError(f"no recording could be replayed ({len(failures)} failed)")
     if json_:
-        print_json(summary)
-        return
-    for tr in summary["trials"]:
-        if tr["replayed_from"] == "joint_state":
-            info(f"{tr['trial_id']}: {tr['n_steps']} steps from joint_state, FK error median "
-                 f"{_fmt(tr['fk_error_median_m'] * 1000, '.2f')} mm, max {_fmt(tr['fk_error_max_m'] * 1000, '.2f')} mm")
-        else:
-            info(f"{tr['trial_id']}: {tr['n_steps']} steps by IK, error median "
-                 f"{_fmt(tr['ik_error_median_m'] * 1000, '.2f')} mm, {tr['n_unreachable']} unreachable")
-        info(f"  joint-limit steps {tr['n_joint_limit_steps']}, self-collision steps {tr['n_self_collision_steps']}, "
-             f"scene-collision steps {tr['n_scene_collision_steps']}, frames {tr['n_frames']}")
-    info(f"wrote {out_dir}/steps.csv and summary.json")
+        print_records(summaries, failures)
+    else:
+        for summary in summaries:
+            if len(logs) > 1:
+                info(f"{summary['recording']}:")
+            for tr in summary["trials"]:
+                if tr["replayed_from"] == "joint_state":
+                    info(f"{tr['trial_id']}: {tr['n_steps']} steps from joint_state, FK error median "
+                         f"{_fmt(tr['fk_error_median_m'] * 1000, '.2f')} mm, "
+                         f"max {_fmt(tr['fk_error_max_m'] * 1000, '.2f')} mm")
+                else:
+                    info(f"{tr['trial_id']}: {tr['n_steps']} steps by IK, error median "
+                         f"{_fmt(tr['ik_error_median_m'] * 1000, '.2f')} mm, {tr['n_unreachable']} unreachable")
+                info(f"  joint-limit steps {tr['n_joint_limit_steps']}, self-collision steps "
+                     f"{tr['n_self_collision_steps']}, scene-collision steps {tr['n_scene_collision_steps']}, "
+                     f"frames {tr['n_frames']}")
+        where = f"{out_dir}/steps.csv and summary.json" if len(logs) == 1 else \
+            f"steps.csv and summary.json of {len(summaries)} recordings under {out_dir}/"
+        info(f"wrote {where}")
+    if failures and strict:
+        raise CheckFailed(f"{len(failures)} of {len(logs)} recordings failed")
 
 
 def _parse_offset(text: str | None) -> tuple[float, float, float] | None:

@@ -350,6 +350,93 @@ def replay_log(
     return result
 
 
+def replay_targets(paths: Sequence[str | Path], out_dir: str | Path,
+                   frames_dir: str | Path | None = None) -> list[tuple[Path, Path | None]]:
+    """Where `replay_logs` writes each recording: (output directory, frames directory or None).
+
+    One recording writes into `out_dir` (frames into `frames_dir`) itself; several write into
+    ``out_dir/<name>/`` (frames into ``frames_dir/<name>/``), ``<name>`` the recording's file name without
+    its suffix as a safe path component (docs/outputs.md, "Names that become paths").
+
+    Raises:
+        ConfigError: two recordings of the same name (their outputs would share a folder).
+    """
+    out = Path(out_dir)
+    frames = Path(frames_dir) if frames_dir is not None else None
+    if len(paths) == 1:
+        return [(out, frames)]
+    names = [safe_component(Path(p).stem or Path(p).name) for p in paths]
+    seen: dict[str, str] = {}
+    for p, name in zip(paths, names, strict=True):
+        if name in seen:
+            raise ConfigError(f"{seen[name]} and {p} would both write {out / name}; replay them separately")
+        seen[name] = str(p)
+    return [(out / name, frames / name if frames is not None else None) for name in names]
+
+
+def replay_logs(
+    paths: Sequence[str | Path],
+    *,
+    out_dir: str | Path,
+    topic_map: str = "auto",
+    frames_dir: str | Path | None = None,
+    every: int = 1,
+    cfg: RobotReplayConfig | None = None,
+    scene_path: str | Path | None = None,
+    force: bool = False,
+    on_progress: Progress = None,
+    ex: Any = None,
+) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
+    """`replay_log` of each recording (outputs laid out by `replay_targets`), continuing past bad ones.
+
+    Each recording is one item of `sa_cli.parallel.map_ordered` on `ex` (an `ExecutorConfig`; default this
+    process; every worker connects its own headless PyBullet client), so the summaries, steps.csv and
+    frames are the same however they ran, in the order of `paths`.
+
+    Args:
+        on_progress: called with 1 per recording.
+
+    Returns:
+        (summaries of the recordings replayed, failures as (path, message)), both in the order of `paths`.
+
+    Raises:
+        ConfigError: bad options, or two recordings of one name.
+        OutputExistsError: an output exists and not `force` (checked before anything runs).
+    """
+    from functools import partial
+
+    from sa_cli.parallel import map_ordered
+
+    cfg = cfg or RobotReplayConfig()
+    cfg.validate()
+    if every < 1:
+        raise ConfigError("--every must be >= 1")
+    targets = replay_targets(paths, out_dir, frames_dir)
+    for out, _ in targets:
+        check_writable(out / "summary.json", force)
+        check_writable(out / "steps.csv", force)
+    one = partial(_replay_one, topic_map=topic_map, every=every, cfg=cfg, scene_path=scene_path, force=force)
+    items = [(str(p), str(out), None if fr is None else str(fr)) for p, (out, fr) in zip(paths, targets, strict=True)]
+    records, failures = [], []
+    for ok, value in map_ordered(one, items, ex, on_done=on_progress):
+        if ok:
+            records.append(value)
+        else:
+            failures.append(value)
+    return records, failures
+
+
+def _replay_one(item: tuple[str, str, str | None], *, topic_map: str, every: int, cfg: RobotReplayConfig,
+                scene_path: str | Path | None, force: bool) -> tuple[bool, Any]:
+    """One recording of `replay_logs`: (True, summary) or (False, (path, message))."""
+    path, out, frames = item
+    try:
+        return True, replay_log(path, out_dir=out, topic_map=topic_map, frames_dir=frames, every=every, cfg=cfg,
+                                scene_path=scene_path, force=force)
+    except SaError as exc:
+        return False, (path, exc.message if exc.path == path else str(exc))
+
+
 def read_json(path: str | Path) -> Any:
     """Read a JSON file.
 
