@@ -189,3 +189,14 @@ def test_robot_replay_many_recordings_on_dask(recordings: list[Path], tmp_path: 
     _check_replay(there, recordings, tmp_path / "dask")
     assert _no_timings(there) == _no_timings(here)
     assert _outputs(tmp_path / "dask") == _outputs(tmp_path / "one")
+
+
+def test_replay_targets_layout_and_clashing_names(tmp_path: Path) -> None:
+    from sa_cli.errors import ConfigError
+    from sa_cli.pipelines.robot import replay_targets
+
+    assert replay_targets(["a/x.mcap"], tmp_path / "out", tmp_path / "fr") == [(tmp_path / "out", tmp_path / "fr")]
+    assert replay_targets(["a/x.mcap", "b/.y.bag", "rosbag2_dir"], tmp_path / "out") == [
+        (tmp_path / "out" / "x", None), (tmp_path / "out" / "%2Ey", None), (tmp_path / "out" / "rosbag2_dir", None)]
+    with pytest.raises(ConfigError, match="a/x.mcap and b/x.bag would both write"):
+        replay_targets(["a/x.mcap", "b/x.bag"], tmp_path / "out")

@@ -94,11 +94,11 @@ def replay_cmd(
         summaries, failures = replay_logs(logs, out_dir=out_dir, topic_map=topic_map, frames_dir=frames,
                                           every=every, cfg=cfg, scene_path=scene, force=force, on_progress=advance,
                                           ex=ex)
+    if not summaries and len(failures) == 1:  # one recording, unreadable: its error, one line
+        raise LogFormatError(failures[0][1], failures[0][0])
     for path, message in failures:
         warn(f"skipped {path}: {message}")
     if not summaries:
-        if len(failures) == 1:
-            raise LogFormatError(failures[0][1], failures[0][0])
         raise LogFormatError(f"no recording could be replayed ({len(failures)} failed)")
     if json_:
         print_records(summaries, failures)
