@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -30,6 +30,9 @@ from sa_cli.errors import ConfigError, SaError, SchemaError, SimulationError
 from sa_cli.outputs import check_writable, run_directory, to_jsonable, write_json, write_manifest, write_table
 from sa_cli.replay.trial import Trial
 from sa_cli.safe_names import safe_component
+
+if TYPE_CHECKING:
+    from sa_cli.parallel import ExecutorConfig
 
 Progress = Callable[[int], Any] | None
 
@@ -385,13 +388,13 @@ def replay_logs(
     scene_path: str | Path | None = None,
     force: bool = False,
     on_progress: Progress = None,
-    ex: Any = None,
+    ex: ExecutorConfig | None = None,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
     """`replay_log` of each recording (outputs laid out by `replay_targets`), continuing past bad ones.
 
-    Each recording is one item of `sa_cli.parallel.map_ordered` on `ex` (an `ExecutorConfig`; default this
-    process; every worker connects its own headless PyBullet client), so the summaries, steps.csv and
-    frames are the same however they ran, in the order of `paths`.
+    Each recording is one item of `sa_cli.parallel.map_ordered` on `ex` (default: this process; every
+    worker connects its own headless PyBullet client), so the summaries, steps.csv and frames are the
+    same however they ran, in the order of `paths`.
 
     Args:
         on_progress: called with 1 per recording.
