@@ -33,7 +33,7 @@ from sa_cli.algorithms.inference import (
 from sa_cli.config import build_config
 from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import check_writable, incomplete_studies, run_directory, write_json, write_manifest, write_table
-from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_labels
+from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_label_names, step_labels
 
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
 
@@ -199,11 +199,25 @@ def _method_columns(res: MethodResult, rows: dict[str, np.ndarray], cfg: Inferen
     else:
         p_true = np.full(b_idx.size, np.nan)
         logloss = np.full(b_idx.size, np.nan)
-    lab = step_labels(true_goal, pred, conf, cfg.confidence_threshold)  # as `step_label_names`, by code
-    label = np.where(~lab["known"], 0, np.where(lab["uncertain"], 1, np.where(lab["correct_confident"], 2, 3)))
+    label = _label_codes(true_goal, pred, conf, cfg.confidence_threshold)
     return {"pred_goal": pred.astype(np.int64), "confidence": conf, "alpha": blend_alpha(conf, cfg.blend),
             "p_true": p_true, "logloss": logloss, "label": label,
             "p": res.probs_or_scores[rows["bb"], rows["kk"], rows["gg"]]}
+
+
+def _label_codes(true_goal: np.ndarray, pred: np.ndarray, conf: np.ndarray, threshold: float) -> np.ndarray:
+    """`step_label_names` of every step as an index into `_LABEL_NAMES`, without a string per step.
+
+    A step's label depends only on its class (known, correct, confident) of `step_labels`; the names of the
+    eight classes are `step_label_names` of eight probe steps of those classes, so the definition stays there.
+    """
+    lab = step_labels(true_goal, pred, conf, threshold)
+    cls = lab["known"] * 4 + lab["correct"] * 2 + lab["confident"]
+    c = np.arange(8)
+    tg = np.where(c >= 4, 0, -1)  # known: true goal 0; correct: predicted = true goal; confident: C = +inf
+    names = step_label_names(tg, np.where(c // 2 % 2 == 1, tg, tg + 1), np.where(c % 2 == 1, np.inf, -np.inf),
+                             threshold)
+    return np.array([_LABEL_NAMES.index(str(n)) for n in names])[cls]
 
 
 def _tables(
