@@ -11,6 +11,7 @@ rebuilt, never trusted.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -327,7 +328,7 @@ def trials_from_row(meta: str, data: Any, base: int, path: Path) -> tuple[list[A
         arrays = {}
         for name, (off, dt, shape) in m["arrays"].items():
             dtype = np.dtype(dt)
-            count = int(np.prod(shape)) if shape else 1
+            count = math.prod(shape)  # 1 for a scalar (shape [])
             arrays[name] = np.frombuffer(data, dtype, count, base + off).reshape(shape)
         info = dict(m["info"])
         info["goal_names"] = tuple(info["goal_names"])
