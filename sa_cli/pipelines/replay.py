@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -544,10 +545,14 @@ def write_run(
     beliefs, predictions = replay_tables(trials, cfg, methods, betas, on_progress, confusion=confusion)
     summary = summarize(predictions)
     with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
-        write_table(trial_rows(trials, betas, cfg.rate), tmp / "trials.parquet", force=True)
-        write_table(beliefs, tmp / "beliefs.parquet", force=True)
-        write_table(predictions, tmp / "predictions.parquet", force=True)
-        write_json(tmp / "summary.json", summary, force=True)
+        # pyarrow encodes without the GIL: the large tables are written side by side (same bytes as in turn)
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            writes = [pool.submit(write_table, beliefs, tmp / "beliefs.parquet", force=True),
+                      pool.submit(write_table, predictions, tmp / "predictions.parquet", force=True)]
+            write_table(trial_rows(trials, betas, cfg.rate), tmp / "trials.parquet", force=True)
+            write_json(tmp / "summary.json", summary, force=True)
+            for w in writes:
+                w.result()
         if any(tr.human_predictions for tr in trials):
             # the observers of the human-inference study (§6.5.1), for Fig 6.5
             from sa_cli.stats.metrics import human_inference_table
