@@ -7,7 +7,12 @@ on a subset (it is slow) and its throughput is measured in the same unit: steps 
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -60,6 +65,55 @@ def main() -> None:
         reference_cpu = n_ref * N_STEPS * N_GOALS / max(time.process_time() - cpu, 1e-9)
         print(f"{method:<8} {batched:>22.3e} {reference:>24.3e} {batched / reference:>7.0f}× "
               f"{batched_cpu / reference_cpu:>9.0f}×  {err:.1e}   (reference timed on {n_ref} trials)")
+    study = os.environ.get("SA_BENCH_STUDY")
+    if study:
+        study_replay(Path(study))
+    else:
+        print("(full-study replay, cold and warm: SA_BENCH_STUDY=STUDY/logs make bench, the logs of "
+              "`sa simulate study STUDY --seed 1`)")
+
+
+def _run(argv: list[str]) -> tuple[float, float, float]:
+    """Wall seconds, CPU seconds and peak RSS (MB) of one child process."""
+    start = time.perf_counter()
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - start
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"failed: {' '.join(argv)}: {proc.stderr.read().decode()[-500:] if proc.stderr else ''}")
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024
+
+
+def study_replay(logs: Path, ref_trials: int = 3) -> None:
+    """`sa infer replay` of a whole study, cold (empty cache) then warm, against the reference methods.
+
+    The reference (`reference_inference.py`, step by step) runs on the first `ref_trials` trials per method;
+    its time for the whole study is extrapolated from its steps per second (inference only: no reading
+    or writing), and the ratio is that time over the replay's.
+    """
+    from sa_cli.replay import expand_paths, load_many
+
+    sa = str(Path(sys.executable).with_name("sa"))
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = str(Path(tmp) / "cache")
+        cold = _run([sa, "infer", "replay", str(logs), "--out", f"{tmp}/cold", "--cache", cache])
+        warm = _run([sa, "infer", "replay", str(logs), "--out", f"{tmp}/warm", "--cache", cache])
+        trials, _ = load_many(expand_paths([logs]), cache_dir=cache)
+    cfg = InferenceConfig()
+    total_steps = sum(tr.n_steps for tr in trials)
+    ref_seconds = 0.0
+    for method in cfg.methods:
+        steps, start = 0, time.perf_counter()
+        for tr in trials[:ref_trials]:
+            b = TrialBatch.from_trials([tr])
+            ref_trial(RefTrial(b.x[0], b.q[0], b.u_h[0], b.dof_mask[0], b.goals[0]), method, cfg)
+            steps += tr.n_steps
+        ref_seconds += total_steps * (time.perf_counter() - start) / max(steps, 1)
+    print(f"study {logs}: {len(trials)} trials, {total_steps} steps, methods {', '.join(cfg.methods)}")
+    print(f"reference (extrapolated from {ref_trials} trials per method): {ref_seconds:.1f} s")
+    for name, (wall, cpu, rss) in (("cold", cold), ("warm", warm)):
+        print(f"sa infer replay {name}: {wall:.1f} s wall, {cpu:.1f} s CPU, peak {rss:.0f} MB, "
+              f"{ref_seconds / wall:.1f}x the reference")
 
 
 if __name__ == "__main__":
