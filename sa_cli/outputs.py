@@ -34,27 +34,17 @@ def check_writable(path: str | Path, force: bool) -> Path:
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path, force: bool = False) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; rename it onto `path` when the block succeeds.
+    """Yield a temporary path beside `path`; move it onto `path` when the block succeeds.
 
-    The temporary file keeps the suffix of `path` so writers that dispatch on it (pandas, matplotlib)
-    behave. On error the temporary file is removed and `path` is untouched.
+    One output of :func:`atomic_paths`: the temporary file keeps the suffix of `path` so writers that
+    dispatch on it (pandas, matplotlib) behave; on error it is removed and `path` is untouched; without
+    `force` a file that appeared at `path` meanwhile (another run) is not replaced.
+
+    Raises:
+        OutputExistsError: `path` exists (or appeared while writing) and not `force`.
     """
-    path = check_writable(path, force)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp", dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        if tmp_path.is_file():
-            # mkstemp creates 0600; give the output the mode a plain open() would (0666 less the umask)
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp_path, 0o666 & ~umask)
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+    with atomic_paths([path], force) as tmps:
+        yield tmps[0]
 
 
 def stale_temp_files(path: str | Path) -> list[Path]:
@@ -103,7 +93,8 @@ def atomic_paths(paths: Sequence[str | Path], force: bool = False) -> Iterator[l
         moved: list[Path] = []
         try:
             for tmp, out in zip(tmps, outs, strict=True):
-                _default_mode(tmp)
+                if tmp.is_file():
+                    _default_mode(tmp)
                 if force:
                     os.replace(tmp, out)
                 else:

@@ -31,6 +31,19 @@ def test_failed_write_leaves_nothing_behind(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_file_that_appears_while_writing_is_not_replaced(tmp_path: Path) -> None:
+    target = tmp_path / "a.txt"
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        with atomic_path(target) as tmp:
+            tmp.write_text("ours")
+            target.write_text("another run's")  # another run finished first
+    assert target.read_text() == "another run's"
+    assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]  # no temporary file left
+    with atomic_path(target, force=True) as tmp:  # --force replaces it
+        tmp.write_text("ours")
+    assert target.read_text() == "ours"
+
+
 def test_outputs_get_the_umask_mode_not_0600(tmp_path: Path) -> None:
     umask = os.umask(0o022)
     try:
