@@ -31,10 +31,31 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sa_cli.errors import SchemaError
 
+# Array annotations with a concrete dtype: mypy reads a bare ``np.ndarray`` as ``ndarray[Any, dtype[Any]]``,
+# which the strict packages (algorithms, stats, replay, data) do not allow (pyproject.toml [tool.mypy]).
+FloatArray = NDArray[np.float64]
+Float32Array = NDArray[np.float32]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+ByteArray = NDArray[np.uint8]
+StrArray = NDArray[np.str_]
+ObjectArray = NDArray[np.object_]
+# A parsed JSON/TOML object (manifests, configs, metadata): values are narrowed where they are read.
+JsonDict = dict[str, object]
+
 __all__ = [
+    "BoolArray",
+    "ByteArray",
+    "Float32Array",
+    "FloatArray",
+    "IntArray",
+    "JsonDict",
+    "ObjectArray",
+    "StrArray",
     "GROUPS",
     "INTERFACES",
     "SCHEMA_VERSION",
