@@ -27,11 +27,12 @@ Conventions:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from sa_cli.errors import SchemaError
 
@@ -58,6 +59,7 @@ __all__ = [
     "StrArray",
     "GROUPS",
     "INTERFACES",
+    "MM_MEDIAN_RANGE",
     "SCHEMA_VERSION",
     "STAGES",
     "Cloud",
@@ -66,6 +68,9 @@ __all__ = [
     "Trial",
     "TrialEvent",
     "TrialInfo",
+    "detect_units",
+    "make_cloud",
+    "unpack_rgb",
 ]
 
 GROUPS = ("uninjured", "end_user")
@@ -341,3 +346,113 @@ class Cloud:
             frame_id=self.frame_id,
             meta=self.meta,
         )
+
+
+#: Median point distance above which a cloud is taken to be in millimetres (no indoor RGB-D or
+#: laser scene of a table-top or a room has a median range over 20 m; in millimetres it is > 200).
+MM_MEDIAN_RANGE = 20.0
+
+
+def detect_units(xyz: FloatArray) -> str:
+    """Guess whether coordinates are metres or millimetres from the median point range.
+
+    Args:
+        xyz: (N, 3) finite points.
+
+    Returns:
+        "mm" when the median distance from the origin exceeds `MM_MEDIAN_RANGE`, else "m".
+    """
+    if len(xyz) == 0:
+        return "m"
+    return "mm" if float(np.median(np.linalg.norm(xyz, axis=1))) > MM_MEDIAN_RANGE else "m"
+
+
+def make_cloud(
+    xyz: ArrayLike,
+    *,
+    rgb: ArrayLike | None = None,
+    label: ArrayLike | None = None,
+    fields: Mapping[str, ArrayLike] | None = None,
+    shape: tuple[int, int] | None = None,
+    units: str = "auto",
+    source: str = "",
+    frame_id: str = "",
+) -> Cloud:
+    """Build a `Cloud` from raw arrays: drop non-finite points (counted), check units.
+
+    Args:
+        xyz: (N, 3) (or (H, W, 3) for an organized cloud) coordinates, any float type.
+        rgb: matching colours (uint8), optional.
+        label: matching integer labels, optional.
+        fields: other matching per-point arrays, kept.
+        shape: (height, width) of an organized cloud given flat; inferred from an (H, W, 3) `xyz`.
+        units: "auto" (detect millimetres and convert), "m" (no scaling) or "mm" (always scale 0.001).
+        source: provenance string.
+        frame_id: coordinate frame name.
+
+    Returns:
+        The cloud in metres, finite points only.
+
+    Raises:
+        ValueError: arrays of inconsistent length, or an unknown `units`.
+    """
+    coords: NDArray[np.generic] = np.asarray(xyz)
+    if coords.ndim == 3:
+        shape = (int(coords.shape[0]), int(coords.shape[1]))
+        coords = coords.reshape(-1, 3)
+    if coords.ndim != 2 or coords.shape[1] != 3:
+        raise ValueError(f"xyz must be (N, 3), got {coords.shape}")
+    n = coords.shape[0]
+    if shape is not None and shape[0] * shape[1] != n:
+        raise ValueError(f"organized shape {shape} does not hold {n} points")
+
+    def _flat(values: ArrayLike | None, name: str) -> NDArray[np.generic] | None:
+        if values is None:
+            return None
+        a: NDArray[np.generic] = np.asarray(values)
+        if a.shape[0] != n:
+            a = a.reshape(n, *a.shape[2:]) if a.ndim >= 2 and a.shape[0] * a.shape[1] == n else a
+        if a.shape[0] != n:
+            raise ValueError(f"{name} has {a.shape[0]} rows for {n} points")
+        return a
+
+    rgb_flat = _flat(rgb, "rgb")
+    label_flat = _flat(label, "label")
+    extra = {k: _flat(v, k) for k, v in (fields or {}).items()}
+    finite = np.isfinite(coords).all(axis=1)
+    keep = np.flatnonzero(finite)
+    pts = coords[keep].astype(np.float64)
+    if units not in ("auto", "m", "mm"):
+        raise ValueError(f"units must be auto, m or mm, got {units!r}")
+    detected = detect_units(pts) if units == "auto" else units
+    scale = 0.001 if detected == "mm" else 1.0
+    if scale != 1.0:
+        pts = pts * scale
+    return Cloud(
+        xyz=pts,
+        rgb=None if rgb_flat is None else np.asarray(rgb_flat[keep], dtype=np.uint8),
+        label=None if label_flat is None else np.asarray(label_flat[keep], dtype=np.int64),
+        fields={k: v[keep] for k, v in extra.items() if v is not None},
+        original_index=keep.astype(np.int64),
+        shape=shape,
+        n_source=int(n),
+        nan_dropped=int(n - keep.size),
+        units="m",
+        scale_applied=scale,
+        source=source,
+        frame_id=frame_id,
+    )
+
+
+def unpack_rgb(packed: NDArray[np.generic]) -> ByteArray:
+    """Unpack PCL's packed colour (float32 `rgb` or uint32 `rgba`, 0x00RRGGBB) into (N, 3) uint8.
+
+    Args:
+        packed: (N,) float32 or uint32 array.
+
+    Returns:
+        (N, 3) uint8 red, green, blue.
+    """
+    packed = np.ascontiguousarray(packed)
+    as_int = packed.view(np.uint32) if packed.dtype.itemsize == 4 else packed.astype(np.uint32)
+    return np.stack([(as_int >> 16) & 0xFF, (as_int >> 8) & 0xFF, as_int & 0xFF], axis=1).astype(np.uint8)

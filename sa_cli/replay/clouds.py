@@ -1,6 +1,6 @@
 """Reading point clouds: PCD (ascii / binary / binary_compressed), PLY, NPZ and PointCloud2 messages.
 
-Every reader returns a `sa_cli.algorithms.perception.cloud.Cloud` in metres with non-finite points
+Every reader returns a `sa_cli.data.Cloud` in metres with non-finite points
 dropped (and counted), organized clouds keeping their (height, width) through `original_index`,
 and extra per-point fields (e.g. mOSD's `label`) kept. Millimetre clouds are detected and scaled
 (`Cloud.scale_applied == 0.001`); pass ``units="m"`` to keep raw values.
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sa_cli.algorithms.perception.cloud import Cloud, make_cloud, unpack_rgb
+from sa_cli.data import Cloud, make_cloud, unpack_rgb
 from sa_cli.errors import CloudError
 
 #: sensor_msgs/PointField datatypes → numpy types.

@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sa_cli.data import Cloud  # the container lives in the leaf module; re-exported here
-
-#: Median point distance above which a cloud is taken to be in millimetres (no indoor RGB-D or
-#: laser scene of a table-top or a room has a median range over 20 m; in millimetres it is > 200).
-MM_MEDIAN_RANGE = 20.0
+# The container and its constructor live in the leaf module; re-exported here.
+from sa_cli.data import MM_MEDIAN_RANGE as MM_MEDIAN_RANGE
+from sa_cli.data import Cloud as Cloud
+from sa_cli.data import detect_units as detect_units
+from sa_cli.data import make_cloud as make_cloud
+from sa_cli.data import unpack_rgb as unpack_rgb
 
 
 def camera_pose_from_transform(world_from_camera: np.ndarray) -> tuple[float, np.ndarray]:
@@ -31,111 +32,6 @@ def camera_pose_from_transform(world_from_camera: np.ndarray) -> tuple[float, np
     """
     m = np.asarray(world_from_camera, dtype=np.float64)
     return float(m[2, 3]), m[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-
-
-def detect_units(xyz: np.ndarray) -> str:
-    """Guess whether coordinates are metres or millimetres from the median point range.
-
-    Args:
-        xyz: (N, 3) finite points.
-
-    Returns:
-        "mm" when the median distance from the origin exceeds `MM_MEDIAN_RANGE`, else "m".
-    """
-    if len(xyz) == 0:
-        return "m"
-    return "mm" if float(np.median(np.linalg.norm(xyz, axis=1))) > MM_MEDIAN_RANGE else "m"
-
-
-def make_cloud(
-    xyz: np.ndarray,
-    *,
-    rgb: np.ndarray | None = None,
-    label: np.ndarray | None = None,
-    fields: dict[str, np.ndarray] | None = None,
-    shape: tuple[int, int] | None = None,
-    units: str = "auto",
-    source: str = "",
-    frame_id: str = "",
-) -> Cloud:
-    """Build a `Cloud` from raw arrays: drop non-finite points (counted), check units.
-
-    Args:
-        xyz: (N, 3) (or (H, W, 3) for an organized cloud) coordinates, any float type.
-        rgb: matching colours (uint8), optional.
-        label: matching integer labels, optional.
-        fields: other matching per-point arrays, kept.
-        shape: (height, width) of an organized cloud given flat; inferred from an (H, W, 3) `xyz`.
-        units: "auto" (detect millimetres and convert), "m" (no scaling) or "mm" (always scale 0.001).
-        source: provenance string.
-        frame_id: coordinate frame name.
-
-    Returns:
-        The cloud in metres, finite points only.
-
-    Raises:
-        ValueError: arrays of inconsistent length, or an unknown `units`.
-    """
-    xyz = np.asarray(xyz)
-    if xyz.ndim == 3:
-        shape = (int(xyz.shape[0]), int(xyz.shape[1]))
-        xyz = xyz.reshape(-1, 3)
-    if xyz.ndim != 2 or xyz.shape[1] != 3:
-        raise ValueError(f"xyz must be (N, 3), got {xyz.shape}")
-    n = xyz.shape[0]
-    if shape is not None and shape[0] * shape[1] != n:
-        raise ValueError(f"organized shape {shape} does not hold {n} points")
-
-    def _flat(a: np.ndarray | None, name: str) -> np.ndarray | None:
-        if a is None:
-            return None
-        a = np.asarray(a)
-        if a.shape[0] != n:
-            a = a.reshape(n, *a.shape[2:]) if a.ndim >= 2 and a.shape[0] * a.shape[1] == n else a
-        if a.shape[0] != n:
-            raise ValueError(f"{name} has {a.shape[0]} rows for {n} points")
-        return a
-
-    rgb = _flat(rgb, "rgb")
-    label = _flat(label, "label")
-    extra = {k: _flat(v, k) for k, v in (fields or {}).items()}
-    finite = np.isfinite(xyz).all(axis=1)
-    keep = np.flatnonzero(finite)
-    pts = xyz[keep].astype(np.float64)
-    if units not in ("auto", "m", "mm"):
-        raise ValueError(f"units must be auto, m or mm, got {units!r}")
-    detected = detect_units(pts) if units == "auto" else units
-    scale = 0.001 if detected == "mm" else 1.0
-    if scale != 1.0:
-        pts = pts * scale
-    return Cloud(
-        xyz=pts,
-        rgb=None if rgb is None else np.asarray(rgb[keep], dtype=np.uint8),
-        label=None if label is None else np.asarray(label[keep], dtype=np.int64),
-        fields={k: v[keep] for k, v in extra.items() if v is not None},
-        original_index=keep.astype(np.int64),
-        shape=shape,
-        n_source=int(n),
-        nan_dropped=int(n - keep.size),
-        units="m",
-        scale_applied=scale,
-        source=source,
-        frame_id=frame_id,
-    )
-
-
-def unpack_rgb(packed: np.ndarray) -> np.ndarray:
-    """Unpack PCL's packed colour (float32 `rgb` or uint32 `rgba`, 0x00RRGGBB) into (N, 3) uint8.
-
-    Args:
-        packed: (N,) float32 or uint32 array.
-
-    Returns:
-        (N, 3) uint8 red, green, blue.
-    """
-    packed = np.ascontiguousarray(packed)
-    as_int = packed.view(np.uint32) if packed.dtype.itemsize == 4 else packed.astype(np.uint32)
-    return np.stack([(as_int >> 16) & 0xFF, (as_int >> 8) & 0xFF, as_int & 0xFF], axis=1).astype(np.uint8)
 
 
 def voxel_downsample(xyz: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
