@@ -34,6 +34,8 @@ from sa_cli.algorithms.inference import (
 from sa_cli.config import build_config
 from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import check_writable, incomplete_studies, run_directory, write_json, write_manifest, write_table
+from sa_cli.replay.load import LoadOptions
+from sa_cli.replay.topics import TopicMap
 from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_label_names, step_labels
 
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
@@ -423,6 +425,7 @@ def replay(
     on_total: Callable[[int], Any] | None = None,
     workers: int = 1,
     executor: Any = None,
+    load: LoadOptions | None = None,
 ) -> ReplayResult:
     """Replay recordings through the inference methods and write the run directory `out`.
 
@@ -447,6 +450,8 @@ def replay(
         on_total: called once with the number of progress units, before the work starts.
         workers, executor: where recordings are read (`sa_cli.parallel`: processes, or a dask cluster);
             the results are identical.
+        load: how recordings are read (`LoadOptions`), instead of `topic_map`, `goals_path`, `rate`,
+            `cache_dir` and `use_cache`; its rate is the analysis rate (None or 0: ``cfg.rate``).
 
     Returns:
         `ReplayResult` with the summary and failures.
@@ -456,11 +461,16 @@ def replay(
         SchemaError: no trial could be read.
         ReplayFailed: `strict` and some inputs failed.
     """
-    from sa_cli.replay import expand_paths, load_many  # helper A's reader
+    from sa_cli.replay import expand_paths, load_many
     from sa_cli.replay.load import maps_used
 
     cfg = cfg or InferenceConfig()
-    rate = float(rate or cfg.rate)
+    if load is None:
+        load = LoadOptions(topic_map=topic_map, rate=rate, cache_dir=cache_dir, use_cache=use_cache, goals=goals_path)
+    rate = float(load.rate or cfg.rate)
+    load = load.replace(rate=rate)
+    goals_path = load.goals
+    map_label = load.topic_map.name if isinstance(load.topic_map, TopicMap) else str(load.topic_map)
     if rate != cfg.rate:
         from sa_cli.config import replace
 
@@ -482,10 +492,7 @@ def replay(
         raise ConfigError(f"no recordings found in {', '.join(map(str, paths))}")
     if on_total:
         on_total(len(files) + len(methods))
-    trials, failures = load_many(
-        files, topic_map=topic_map, rate=rate, cache_dir=cache_dir, use_cache=use_cache, goals=goals_path,
-        on_progress=on_progress, workers=workers, executor=executor,
-    )
+    trials, failures = load_many(files, load, on_progress=on_progress, workers=workers, executor=executor)
     if true_goal == "final":
         trials = [true_goal_from_final(tr) for tr in trials]
     usable = []
@@ -510,7 +517,7 @@ def replay(
         warnings += confusion_warnings
     inputs = [*files] + [p for p in (goals_path, betas_path, confusion_path, config_path) if p]
     summary = write_run(out, usable, cfg, methods, betas, inputs, on_progress, confusion=confusion, force=force, extra={
-        "topic_map": topic_map, "topic_maps": maps_used(files, topic_map), "true_goal": true_goal,
+        "topic_map": map_label, "topic_maps": maps_used(files, load.topic_map), "true_goal": true_goal,
         "betas": str(betas_path) if betas_path else None,
         "confusion": str(confusion_path) if confusion_path else None,
         "failures": [{"path": p, "error": m} for p, m in failures], "warnings": warnings,

@@ -1,9 +1,11 @@
 """Reading, writing and resampling recordings into canonical `Trial` objects (DESIGN §2).
 
 Public API (used by every other stage):
-    load_trials(path, *, topic_map="auto", rate=10.0, cache_dir=None, use_cache=True) -> list[Trial]
+    LoadOptions(topic_map="auto", rate=10.0, cache_dir=None, use_cache=True, command_timeout=0.5, goals=None,
+                time_source="header")  (frozen, validated when made)
+    load_trials(path, options) -> list[Trial]    (or the options' fields as keywords: topic_map="sa", ...)
         (topic_map "auto": the built-in map that fits the recording's topics, `resolve_map`)
-    load_many(paths, **same) -> (trials, failures)
+    load_many(paths, options) -> (trials, failures)
     expand_paths(paths) -> list[Path]
     write_trials(path, trials, *, fmt="mcap"|"rosbag1"|"rosbag2", storage="mcap"|"sqlite3", force=False)
     read_messages(path, topics=None) -> context manager yielding Message(topic, msgtype, log_time_ns, msg)
@@ -16,7 +18,7 @@ import importlib
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from sa_cli.replay.load import load_many, load_trials
+    from sa_cli.replay.load import LoadOptions, load_many, load_trials
     from sa_cli.replay.reader import Message, expand_paths, read_messages
     from sa_cli.replay.resample import ReplayConfig
     from sa_cli.replay.tf import TransformBuffer, TransformError
@@ -28,6 +30,7 @@ if TYPE_CHECKING:
 # `sa_cli.replay.trial` (or the plain `Trial`) does not import the reader/writer stack
 # (pandas, pyarrow, mcap, rosbags).
 _LAZY = {
+    "LoadOptions": "load",
     "load_many": "load",
     "load_trials": "load",
     "Message": "reader",
@@ -49,6 +52,7 @@ _LAZY = {
 __all__ = [
     "GoalChange",
     "HumanPrediction",
+    "LoadOptions",
     "Message",
     "ReplayConfig",
     "TopicMap",

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TypedDict, Unpack
 
 from sa_cli import __version__
-from sa_cli.errors import SaError, SchemaError
+from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import sha256_file
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.replay.cache import StaleCacheWarning, StudyCache, cached_decode, study_context
@@ -114,29 +116,92 @@ def maps_used(paths: Sequence[str | Path], topic_map: str | Path | TopicMap = AU
     return out
 
 
-def load_trials(
-    path: str | Path,
-    *,
-    topic_map: str | Path | TopicMap = AUTO,
-    rate: float | None = 10.0,
-    cache_dir: str | Path | None = None,
-    use_cache: bool = True,
-    command_timeout: float = 0.5,
-    goals: str | Path | None = None,
-    time_source: str = "header",
-) -> list[Trial]:
-    """Read one recording into its trials, resampled to `rate` Hz.
+class LoadKeywords(TypedDict, total=False):
+    """The fields of `LoadOptions` as keywords (the keyword form of `load_trials` / `load_many`)."""
 
-    Args:
-        path: MCAP file, ROS1 bag or ROS2 bag directory.
-        topic_map: built-in map name (``sa``, ``kinova``), TOML file, or ``auto`` (the built-in map that fits
-            the recording's topics, `resolve_map`).
+    topic_map: str | Path | TopicMap
+    rate: float | None
+    cache_dir: str | Path | None
+    use_cache: bool
+    command_timeout: float
+    goals: str | Path | None
+    time_source: str
+
+
+@dataclass(frozen=True)
+class LoadOptions:
+    """How recordings are read into trials: one value passed from the command line down to the reader.
+
+    Validated once, when made (`ConfigError` for a bad rate, timeout, time source or topic map value).
+
+    Attributes:
+        topic_map: built-in map name (``sa``, ``kinova``, ...), TOML file, parsed `TopicMap`, or ``auto`` (the
+            built-in map that fits the recording's topics, `resolve_map`).
         rate: analysis rate in Hz; None or 0 keeps the pose stream's own sample times.
         cache_dir: decode-cache root (default ``$SA_CACHE_DIR`` or ``~/.cache/sa``).
-        use_cache: read/write the decode cache.
+        use_cache: read/write the decode cache (and the study cache of `load_many`).
         command_timeout: commands older than this (s) count as zero.
         goals: goals file (TOML ``[[goal]]`` entries) overriding the map's goals.
         time_source: ``header`` stamps or ``log`` times.
+    """
+
+    topic_map: str | Path | TopicMap = AUTO
+    rate: float | None = 10.0
+    cache_dir: str | Path | None = None
+    use_cache: bool = True
+    command_timeout: float = 0.5
+    goals: str | Path | None = None
+    time_source: str = "header"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.topic_map, str | Path | TopicMap):
+            raise ConfigError(f"topic_map must be a map name, a TOML file or a TopicMap, got {self.topic_map!r}")
+        try:
+            cfg = self.replay_config
+        except (TypeError, ValueError):
+            raise ConfigError(f"replay.rate must be a number of Hz, got {self.rate!r}") from None
+        cfg.validate()
+
+    @classmethod
+    def of(cls, options: LoadOptions | None = None, **keywords: Unpack[LoadKeywords]) -> LoadOptions:
+        """`options`, or the options of the keyword form (not both).
+
+        Raises:
+            TypeError: both `options` and keywords were given.
+            ConfigError: bad values.
+        """
+        if options is None:
+            return cls(**keywords)
+        if keywords:
+            raise TypeError(f"give LoadOptions or keywords, not both (got {', '.join(sorted(keywords))})")
+        return options
+
+    @property
+    def replay_config(self) -> ReplayConfig:
+        """The resampling settings (`ReplayConfig`) of these options."""
+        return ReplayConfig(rate=float(self.rate or 0.0), command_timeout=self.command_timeout,
+                            time_source=self.time_source)
+
+    def replace(self, **changes: Unpack[LoadKeywords]) -> LoadOptions:
+        """A copy with `changes` (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def topic_map_for(self, path: str | Path) -> TopicMap:
+        """The parsed topic map a recording is read with (``auto`` resolved), goals file applied.
+
+        Raises:
+            SchemaError: ``auto`` and no built-in map fits.
+            ConfigError: bad map.
+        """
+        return load_topic_map(resolve_map(path, self.topic_map)).with_goals(self.goals)
+
+
+def load_trials(path: str | Path, options: LoadOptions | None = None, **keywords: Unpack[LoadKeywords]) -> list[Trial]:
+    """Read one recording into its trials, resampled to the options' rate.
+
+    Args:
+        path: MCAP file, ROS1 bag or ROS2 bag directory.
+        options: how to read it (`LoadOptions`); or its fields as keywords (``topic_map="sa", rate=10.0``).
 
     Returns:
         The trials, in time order.
@@ -146,13 +211,13 @@ def load_trials(
         SchemaError: a required topic is missing or inconsistent.
         ConfigError: bad map or options.
     """
-    cfg = ReplayConfig(rate=float(rate or 0.0), command_timeout=command_timeout, time_source=time_source)
-    cfg.validate()
-    tm = load_topic_map(resolve_map(path, topic_map)).with_goals(goals)
+    opts = LoadOptions.of(options, **keywords)
+    tm = opts.topic_map_for(path)
     rec = cached_decode(
-        path, _topics_for(tm, path), tm.digest, cache_dir, use_cache, skip=SKIP_TOPICS, select=tm.topics_needed
+        path, _topics_for(tm, path), tm.digest, opts.cache_dir, opts.use_cache, skip=SKIP_TOPICS,
+        select=tm.topics_needed,
     )
-    return build_trials(rec, tm, cfg)
+    return build_trials(rec, tm, opts.replay_config)
 
 
 def _topics_for(tm: TopicMap, path: str | Path) -> set[str] | None:
@@ -162,16 +227,19 @@ def _topics_for(tm: TopicMap, path: str | Path) -> set[str] | None:
     return tm.topics_needed([])
 
 
-def _load_one(
-    args: tuple[Path, dict[str, Any]],
-) -> tuple[list[Trial], str | None, list[tuple[Any, str]], tuple[str, ...] | None]:
-    """Worker: one recording -> (trials, error message or None, [(warning category, message)], its topic names
-    when the map was detected from them)."""
-    path, kwargs = args
+#: What one recording's read gives: (trials, error message or None, [(warning category, message)], its topic
+#: names when the map was detected from them).
+LoadResult = tuple[list[Trial], str | None, list[tuple[type[Warning], str]], tuple[str, ...] | None]
+
+
+def _load_one(args: tuple[Path, LoadOptions]) -> LoadResult:
+    """Worker: one recording -> its `LoadResult`."""
+    path, opts = args
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        error: str | None
         try:
-            trials, error = load_trials(path, **kwargs), None
+            trials, error = load_trials(path, options=opts), None
         except SaError as exc:
             # the message names another file when that file is the problem (a goals file, a topic map)
             other = exc.path is not None and Path(exc.path).resolve() != Path(path).resolve()
@@ -183,7 +251,7 @@ def _load_one(
             text = str(exc).splitlines()[0] if str(exc) else ""
             trials, error = [], f"unreadable ({type(exc).__name__}{': ' + text if text else ''})"
     topics = None
-    tm = kwargs.get("topic_map", AUTO)
+    tm = opts.topic_map
     if error is None and isinstance(tm, str) and tm == AUTO and path.is_file():
         try:
             topics = tuple(recording_topics(path))  # just read (cached): kept in the study cache
@@ -194,39 +262,46 @@ def _load_one(
 
 def load_many(
     paths: Sequence[str | Path] | str | Path,
+    options: LoadOptions | None = None,
     *,
     on_progress: Callable[[int], object] | None = None,
     on_warning: Callable[[str], object] | None = None,
     workers: int = 1,
     executor: ExecutorConfig | None = None,
-    **kwargs: Any,
+    hashes: dict[Path, str] | None = None,
+    **keywords: Unpack[LoadKeywords],
 ) -> tuple[list[Trial], list[tuple[str, str]]]:
     """Read many recordings, keeping going past bad ones.
 
     Args:
         paths: files and/or directories (expanded with `expand_paths`).
+        options: how to read them (`LoadOptions`); or its fields as keywords, as for `load_trials`.
         on_progress: called with 1 after each recording.
         on_warning: called with each warning message (default: re-issued as Python warnings).
         workers: processes reading recordings in parallel (results identical, in input order).
         executor: where to read them instead (`sa_cli.parallel`; e.g. a dask cluster), overriding `workers`.
-        **kwargs: as for `load_trials`.
+        hashes: filled with the SHA-256 of each recording file hashed for the study cache (so a caller
+            writing a manifest need not read them again).
 
     Returns:
         (trials, failures): failures are (path, one-line message) for recordings that could not be read.
     """
-    if kwargs.get("goals") is not None:
+    opts = LoadOptions.of(options, **keywords)
+    if opts.goals is not None:
         from sa_cli.replay.topics import load_goals_file
 
-        load_goals_file(kwargs["goals"])  # a bad goals file is its own error, not every recording's
-    files = expand_paths(paths)  # type: ignore[arg-type]
-    study = _study_cache(kwargs)
-    results: list[Any] = [None] * len(files)
-    hashes: list[str | None] = [None] * len(files)
+        load_goals_file(opts.goals)  # a bad goals file is its own error, not every recording's
+    files = expand_paths(paths if isinstance(paths, str | Path) else list(paths))
+    study = _study_cache(opts)
+    results: list[LoadResult | None] = [None] * len(files)
+    file_hashes: list[str | None] = [None] * len(files)
     if study is not None:  # one dataset for the whole batch: look every recording up by its hash
         for i, path in enumerate(files):
             if path.is_file():
-                hashes[i] = sha256_file(path)
-                hit = study.get(hashes[i], path)  # type: ignore[arg-type]
+                digest = file_hashes[i] = sha256_file(path)
+                if hashes is not None:
+                    hashes[path] = digest
+                hit = study.get(digest, path)
                 if hit is not None:
                     results[i] = (hit[0], None, [(_category(c), m) for c, m in hit[1]], hit[2])
                     _remember_topics(path, hit[2])
@@ -234,10 +309,9 @@ def load_many(
                         on_progress(1)
     todo = [i for i, r in enumerate(results) if r is None]
     # the study dataset replaces the per-recording decode cache for what it holds
-    jobs = [(files[i], dict(kwargs, use_cache=False) if study is not None else dict(kwargs)) for i in todo]
+    job_opts = opts.replace(use_cache=False) if study is not None else opts
+    jobs = [(files[i], job_opts) for i in todo]
     ex = resolve(workers, executor)
-    trials: list[Trial] = []
-    failures: list[tuple[str, str]] = []
     if ex.parallel and len(jobs) > 1:
         for i, result in zip(todo, map_ordered(_load_one, jobs, ex, on_done=on_progress), strict=True):
             results[i] = result
@@ -246,25 +320,32 @@ def load_many(
             results[i] = _load_one(job)
             if on_progress is not None:
                 on_progress(1)
+    done = [r for r in results if r is not None]
+    assert len(done) == len(files)
     if study is not None:
-        new = [(hashes[i], files[i], results[i][0], [(_category_name(c), m) for c, m in results[i][2]],
-                results[i][3]) for i in todo if hashes[i] is not None and results[i][1] is None]
+        new = []
         for i in todo:
-            _remember_topics(files[i], results[i][3])
+            got, error, caught, topics = done[i]
+            _remember_topics(files[i], topics)
+            key = file_hashes[i]
+            if key is not None and error is None:
+                new.append((key, files[i], got, [(_category_name(c), m) for c, m in caught], topics))
         try:
-            study.put(new)  # type: ignore[arg-type]
+            study.put(new)
         except OSError as exc:
             warnings.warn(f"cannot write the study cache at {study.dir}: {exc}", StaleCacheWarning, stacklevel=2)
-    for path, result in zip(files, results, strict=True):
-        _collect(path, result, trials, failures, on_warning, None)
+    trials: list[Trial] = []
+    failures: list[tuple[str, str]] = []
+    for path, result in zip(files, done, strict=True):
+        _collect(path, result, trials, failures, on_warning)
     return unique_trial_ids(trials), failures
 
 
-def _study_cache(kwargs: dict[str, Any]) -> StudyCache | None:
+def _study_cache(opts: LoadOptions) -> StudyCache | None:
     """The study-level dataset for reading with these options (None: caching off, or not keyable)."""
-    if not kwargs.get("use_cache", True):
+    if not opts.use_cache:
         return None
-    tm = kwargs.get("topic_map", AUTO)
+    tm = opts.topic_map
     if isinstance(tm, TopicMap):
         map_key = tm.text
     elif isinstance(tm, Path) or str(tm).endswith(".toml"):
@@ -276,14 +357,14 @@ def _study_cache(kwargs: dict[str, Any]) -> StudyCache | None:
         map_key = str(tm)
     if "file:" in map_key:
         return None  # a map reading goals from another file: keyed per recording instead
-    goals = kwargs.get("goals")
-    parts = {
+    goals = opts.goals
+    parts: dict[str, object] = {
         "map": map_key, "goals": sha256_file(goals) if goals is not None and Path(goals).is_file() else goals,
-        "rate": kwargs.get("rate", 10.0), "command_timeout": kwargs.get("command_timeout", 0.5),
-        "time_source": kwargs.get("time_source", "header"), "version": __version__,
+        "rate": opts.rate, "command_timeout": opts.command_timeout, "time_source": opts.time_source,
+        "version": __version__,
     }  # fmt: skip
     try:
-        return StudyCache(kwargs.get("cache_dir"), study_context(parts))
+        return StudyCache(opts.cache_dir, study_context(parts))
     except OSError:
         return None
 
@@ -297,7 +378,7 @@ def _category(name: str) -> type[Warning]:
 
     module, _, qual = name.partition(":")
     try:
-        obj: Any = importlib.import_module(module)
+        obj: object = importlib.import_module(module)
         for part in qual.split("."):
             obj = getattr(obj, part)
     except (ImportError, AttributeError):
@@ -327,13 +408,12 @@ def unique_trial_ids(trials: Sequence[Trial]) -> list[Trial]:
 
 def _collect(
     path: Path,
-    result: tuple[Any, ...],
+    result: LoadResult,
     trials: list[Trial],
     failures: list[tuple[str, str]],
     on_warning: Callable[[str], object] | None,
-    on_progress: Callable[[int], object] | None,
 ) -> None:
-    got, error, caught = result[:3]
+    got, error, caught, _ = result
     trials.extend(got)
     if error is not None:
         failures.append((str(path), error))
@@ -342,5 +422,3 @@ def _collect(
             on_warning(message)
         else:
             warnings.warn(message, category, stacklevel=4)
-    if on_progress is not None:
-        on_progress(1)
