@@ -143,11 +143,13 @@ def test_trial_mapping(tree: tuple[Path, list[RunSpec]], rel: str) -> None:
     assert tr.duration == pytest.approx(DURATION)
     # ee position = mico_fork_tip; orientation = FK of the joints: fork tip = FK position + R(q)·offset
     np.testing.assert_array_equal(tr.x, spec.fork_tip)
-    assert tr.extra["fk_position_error_m"] < 1e-9
+    # the fixture's recording holds PyBullet's FK (sa_cli.sim.arm); sa reads it with the numpy URDF chain
+    # (sa_cli.replay.urdf), which agrees with PyBullet to ~3e-8 m and ~3e-7 in the quaternion (test_urdf.py)
+    assert tr.extra["fk_position_error_m"] < 1e-7
     np.testing.assert_allclose(np.linalg.norm(tr.q, axis=1), 1.0, atol=1e-12)
     rp = pd.read_csv(top / rel / "text_data" / "robot_position.csv")
     ee_xyz = rp[[f"mico_end_effector_{a}" for a in "xyz"]].to_numpy()
-    np.testing.assert_allclose(ee_xyz + Rotation.from_quat(tr.q).apply(FORK_OFFSET), spec.fork_tip, atol=1e-12)
+    np.testing.assert_allclose(ee_xyz + Rotation.from_quat(tr.q).apply(FORK_OFFSET), spec.fork_tip, atol=1e-7)
     np.testing.assert_array_equal(tr.joints, spec.joints)
     assert tr.joint_names[:6] == tuple(f"mico_joint_{i}" for i in range(1, 7))
     # the user's twist (input_info) and the executed twist (assistance_info), columns by name

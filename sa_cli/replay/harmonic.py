@@ -24,7 +24,6 @@ below `RELATIVE_BELOW_S` (1e9 s, September 2001 as an epoch) is read as seconds 
 from __future__ import annotations
 
 import contextlib
-import functools
 import re
 import warnings
 from dataclasses import dataclass
@@ -34,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sa_cli.errors import LogFormatError, SchemaError
+from sa_cli.replay.urdf import asset_chain
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -447,19 +447,15 @@ def _columns(dt: DecodedTopic, names: list[str], run: Path) -> np.ndarray:
     return np.stack(out, axis=1)
 
 
-@functools.lru_cache(maxsize=1)
-def _mico() -> Any:
-    """One headless MICO per process (loading it costs 0.1 s; FK only teleports its joints)."""
-    from sa_cli.sim.arm import Arm
-
-    return Arm("mico", gravity=False)
+MICO_URDF = "mico.urdf"  # the simulator's MICO model (m1n6s200), read here without the simulator
+MICO_TOOL_LINK = "m1n6s200_end_effector"  # its tool frame (sa_cli.sim.arm: tool_yaw 0 on the MICO)
 
 
 def fk_orientation(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tool-frame position and orientation (x, y, z, w) of (N, 6) MICO joint angles (rad) with sa's MICO
-    model (`sa_cli.sim.arm`, m1n6s200)."""
-    pos, quat = _mico().fk_many(np.asarray(joints, float))
-    return pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)  # PyBullet's are unit to ~1e-7 only
+    model (`sa_cli/sim/assets/mico.urdf`, m1n6s200), by the numpy URDF chain of `sa_cli.replay.urdf`
+    (equal to the simulator's PyBullet FK to 1e-6: tests/test_urdf.py)."""
+    return asset_chain(MICO_URDF, MICO_TOOL_LINK).fk(np.asarray(joints, float))
 
 
 def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list[Trial]:
