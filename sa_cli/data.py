@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -45,6 +45,10 @@ BoolArray = NDArray[np.bool_]
 ByteArray = NDArray[np.uint8]
 StrArray = NDArray[np.str_]
 ObjectArray = NDArray[np.object_]
+# An array whose dtype is known only at run time (a decoded message column, a cloud's extra per-point fields);
+# ``NDArray[np.generic]`` would leave the scalar's item type ``Any``. A string: numpy scalars are not
+# subscriptable at run time.
+GenericArray: TypeAlias = "NDArray[np.generic[object]]"
 # A parsed JSON/TOML object (manifests, configs, metadata): values are narrowed where they are read.
 JsonDict = dict[str, object]
 
@@ -53,6 +57,7 @@ __all__ = [
     "ByteArray",
     "Float32Array",
     "FloatArray",
+    "GenericArray",
     "IntArray",
     "JsonDict",
     "ObjectArray",
@@ -396,7 +401,7 @@ def make_cloud(
     Raises:
         ValueError: arrays of inconsistent length, or an unknown `units`.
     """
-    coords: NDArray[np.generic] = np.asarray(xyz)
+    coords: GenericArray = np.asarray(xyz)
     if coords.ndim == 3:
         shape = (int(coords.shape[0]), int(coords.shape[1]))
         coords = coords.reshape(-1, 3)
@@ -406,10 +411,10 @@ def make_cloud(
     if shape is not None and shape[0] * shape[1] != n:
         raise ValueError(f"organized shape {shape} does not hold {n} points")
 
-    def _flat(values: ArrayLike | None, name: str) -> NDArray[np.generic] | None:
+    def _flat(values: ArrayLike | None, name: str) -> GenericArray | None:
         if values is None:
             return None
-        a: NDArray[np.generic] = np.asarray(values)
+        a: GenericArray = np.asarray(values)
         if a.shape[0] != n:
             a = a.reshape(n, *a.shape[2:]) if a.ndim >= 2 and a.shape[0] * a.shape[1] == n else a
         if a.shape[0] != n:
@@ -444,7 +449,7 @@ def make_cloud(
     )
 
 
-def unpack_rgb(packed: NDArray[np.generic]) -> ByteArray:
+def unpack_rgb(packed: GenericArray) -> ByteArray:
     """Unpack PCL's packed colour (float32 `rgb` or uint32 `rgba`, 0x00RRGGBB) into (N, 3) uint8.
 
     Args:

@@ -16,11 +16,20 @@ from __future__ import annotations
 
 import itertools
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from functools import partial
+from typing import TYPE_CHECKING, Literal, SupportsIndex, TypeAlias, TypeVar, cast, overload
 
 import numpy as np
+from numpy.typing import NDArray
+from rosbags.interfaces import Nodetype
+
+from sa_cli.data import ByteArray, GenericArray, IntArray, ObjectArray
+
+if TYPE_CHECKING:
+    from rosbags.interfaces.typing import FieldDesc
+    from rosbags.typesys.store import Typestore
 
 _PRIMS: dict[str, str] = {
     "bool": "<u1",
@@ -39,7 +48,11 @@ _PRIMS: dict[str, str] = {
 }
 
 
-class Ragged(Sequence):  # type: ignore[type-arg]
+_Slice: TypeAlias = "slice[SupportsIndex | None, SupportsIndex | None, SupportsIndex | None]"
+_H = TypeVar("_H", bound=Hashable)
+
+
+class Ragged(Sequence[GenericArray]):
     """Rows of different lengths as one flat array plus offsets: row i is ``values[offsets[i]:offsets[i + 1]]``.
 
     A column whose messages hold sequences of different lengths (e.g. ``/tf`` with 1 or 7 transforms) is
@@ -47,14 +60,20 @@ class Ragged(Sequence):  # type: ignore[type-arg]
     row, and reads like a list of arrays (``len``, ``col[i]``, iteration).
     """
 
-    def __init__(self, values: np.ndarray, offsets: np.ndarray) -> None:
+    def __init__(self, values: GenericArray, offsets: NDArray[np.intp]) -> None:
         self.values = values
-        self.offsets = np.asarray(offsets, np.int64)
+        self.offsets: IntArray = np.asarray(offsets, np.int64)
 
     def __len__(self) -> int:
         return int(self.offsets.shape[0]) - 1
 
-    def __getitem__(self, i: Any) -> Any:
+    @overload
+    def __getitem__(self, i: SupportsIndex) -> GenericArray: ...
+
+    @overload
+    def __getitem__(self, i: _Slice) -> list[GenericArray]: ...
+
+    def __getitem__(self, i: SupportsIndex | _Slice) -> GenericArray | list[GenericArray]:
         if isinstance(i, slice):
             idx = range(len(self))[i]
             return [self[j] for j in idx]
@@ -66,7 +85,7 @@ class Ragged(Sequence):  # type: ignore[type-arg]
             raise IndexError("row index out of range")
         return self.values[self.offsets[i] : self.offsets[i + 1]]
 
-    def __iter__(self) -> Any:
+    def __iter__(self) -> Iterator[GenericArray]:
         o = self.offsets.tolist()
         v = self.values
         return (v[a:b] for a, b in zip(o[:-1], o[1:], strict=True))
@@ -75,7 +94,7 @@ class Ragged(Sequence):  # type: ignore[type-arg]
         return f"Ragged({len(self)} rows, {self.values.shape[0]} values, {self.values.dtype})"
 
     @classmethod
-    def from_parts(cls, n: int, parts: list[tuple[np.ndarray, np.ndarray]]) -> Ragged:
+    def from_parts(cls, n: int, parts: list[tuple[NDArray[np.intp], GenericArray]]) -> Ragged:
         """Rows from runs: each (row indices (m,), values (m, c, ...)) with c the run's row length."""
         counts = np.zeros(n, np.int64)
         for idx, v in parts:
@@ -89,6 +108,12 @@ class Ragged(Sequence):  # type: ignore[type-arg]
             if c:
                 values[(offsets[idx][:, None] + np.arange(c)).reshape(-1)] = v.reshape(-1, *v.shape[2:])
         return cls(values, offsets)
+
+
+#: One column of a column table (module docstring): an (N,) or (N, k) array (numeric, or object holding strings
+#: or tuples of strings), or one row per message where the shapes vary (a `Ragged`, a list of arrays or tuples).
+Column: TypeAlias = "GenericArray | Sequence[object]"
+ColumnTable: TypeAlias = dict[str, Column]
 
 
 class Unsupported(Exception):
@@ -112,7 +137,7 @@ class Op:
     is_bool: bool = False
 
 
-def compile_plan(store: Any, msgtype: str, prefix: str = "") -> tuple[Op, ...]:
+def compile_plan(store: Typestore, msgtype: str, prefix: str = "") -> tuple[Op, ...]:
     """Flatten a message type of `store` into its leaf operations, in serialization order.
 
     Raises:
@@ -126,25 +151,23 @@ def compile_plan(store: Any, msgtype: str, prefix: str = "") -> tuple[Op, ...]:
     return tuple(ops)
 
 
-def _compile_field(store: Any, path: str, desc: Any) -> list[Op]:
-    node = int(desc[0])
-    if node == 2:  # NAME: nested message
+def _compile_field(store: Typestore, path: str, desc: FieldDesc) -> list[Op]:
+    if desc[0] == Nodetype.NAME:  # nested message
         return list(compile_plan(store, desc[1], f"{path}."))
-    if node == 1:  # BASE
+    if desc[0] == Nodetype.BASE:
         tname = desc[1][0]
         if tname == "string" or tname == "wstring":
             return [Op("string", path)]
         return [Op("prim", path, _PRIMS[tname], is_bool=tname == "bool")]
     sub, length = desc[1]
-    subnode = int(sub[0])
-    if node == 3:  # ARRAY (fixed size)
-        if subnode == 1:
+    if desc[0] == Nodetype.ARRAY:  # fixed size
+        if sub[0] == Nodetype.BASE:
             if sub[1][0] in ("string", "wstring"):
                 return [Op("sarray", path, length=length)]
             return [Op("array", path, _PRIMS[sub[1][0]], length, is_bool=sub[1][0] == "bool")]
         return [Op("marray", path, length=length, sub=compile_plan(store, sub[1]))]
     # SEQUENCE
-    if subnode == 1:
+    if sub[0] == Nodetype.BASE:
         if sub[1][0] in ("string", "wstring"):
             return [Op("sseq", path)]
         return [Op("seq", path, _PRIMS[sub[1][0]], is_bool=sub[1][0] == "bool")]
@@ -165,30 +188,31 @@ def leaf_paths(ops: tuple[Op, ...]) -> list[str]:
 # ----------------------------------------------------------------------------------------- decoding
 
 
-def _align(off: np.ndarray, a: int) -> np.ndarray:
+def _align(off: IntArray, a: int) -> IntArray:
     return (off + (a - 1)) & ~(a - 1) if a > 1 else off
 
 
-def _gather(buf: np.ndarray, pos: np.ndarray, size: int) -> np.ndarray:
+def _gather(buf: ByteArray, pos: IntArray, size: int) -> ByteArray:
     if size == 0:
         return np.zeros((pos.shape[0], 0), np.uint8)
-    return buf[pos[:, None] + np.arange(size)]
+    out: ByteArray = buf[pos[:, None] + np.arange(size)]  # numpy's stubs lose the dtype of a 2-D fancy index
+    return out
 
 
 class _Decoder:
-    def __init__(self, buf: np.ndarray, raw: bytes, base: np.ndarray, ends: np.ndarray, ros1: bool) -> None:
+    def __init__(self, buf: ByteArray, raw: bytes, base: IntArray, ends: IntArray, ros1: bool) -> None:
         self.buf, self.raw, self.base, self.ends, self.ros1 = buf, raw, base, ends, ros1
         self.n = base.shape[0]
 
-    def check(self, off: np.ndarray) -> None:
+    def check(self, off: IntArray) -> None:
         if np.any(self.base + off > self.ends):
             raise Unsupported("message shorter than its type")
 
-    def u32(self, off: np.ndarray) -> np.ndarray:
+    def u32(self, off: IntArray) -> IntArray:
         self.check(off + 4)
         return _gather(self.buf, self.base + off, 4).view("<u4").reshape(-1).astype(np.int64)
 
-    def run(self, ops: tuple[Op, ...], off: np.ndarray, cols: dict[str, Any]) -> np.ndarray:
+    def run(self, ops: tuple[Op, ...], off: IntArray, cols: ColumnTable) -> IntArray:
         n = off.shape[0]
         for op in ops:
             kind = op.kind
@@ -206,74 +230,76 @@ class _Decoder:
             elif kind == "string":
                 off, cols[op.path] = self.string(off)
             elif kind == "sarray":
-                vals = []
+                strs: list[ObjectArray] = []
                 for _ in range(op.length):
                     off, v = self.string(off)
-                    vals.append(v)
-                cols[op.path] = _rows_of_tuples(vals, n)
+                    strs.append(v)
+                cols[op.path] = _rows_of_tuples(strs, n)
             elif kind == "seq":
                 if not self.ros1:
                     off = _align(off, 4)
-                count = self.u32(off)
+                counts = self.u32(off)
                 off = off + 4
                 dt = np.dtype(op.dtype)
                 s = dt.itemsize
                 if not self.ros1 and s > 1:
-                    off = np.where(count > 0, _align(off, min(s, 8)), off)
-                self.check(off + count * s)
-                if n and np.all(count == count[0]):
-                    c = int(count[0])
+                    off = np.where(counts > 0, _align(off, min(s, 8)), off)
+                self.check(off + counts * s)
+                if n and np.all(counts == counts[0]):
+                    c = int(counts[0])
                     vals = _gather(self.buf, self.base + off, s * c).view(dt).reshape(n, c)
                     cols[op.path] = vals.astype(bool) if op.is_bool else vals
                 else:
                     pos = self.base + off
                     vals_list = [
-                        np.frombuffer(self.raw, dt, int(c), int(p)).copy() for p, c in zip(pos, count, strict=True)
+                        np.frombuffer(self.raw, dt, int(c), int(p)).copy() for p, c in zip(pos, counts, strict=True)
                     ]
                     cols[op.path] = [v.astype(bool) for v in vals_list] if op.is_bool else vals_list
-                off = off + count * s
+                off = off + counts * s
             elif kind == "sseq":
                 if not self.ros1:
                     off = _align(off, 4)
-                count = self.u32(off)
+                counts = self.u32(off)
                 off = off + 4
-                if n and not np.all(count == count[0]):
+                if n and not np.all(counts == counts[0]):
                     raise Unsupported("string sequences of varying length")
-                c = int(count[0]) if n else 0
-                vals = []
+                c = int(counts[0]) if n else 0
+                strs = []
                 for _ in range(c):
                     off, v = self.string(off)
-                    vals.append(v)
-                cols[op.path] = _rows_of_tuples(vals, n)
+                    strs.append(v)
+                cols[op.path] = _rows_of_tuples(strs, n)
             elif kind in ("mseq", "marray"):
                 if kind == "mseq":
                     if not self.ros1:
                         off = _align(off, 4)
-                    count = self.u32(off)
+                    counts = self.u32(off)
                     off = off + 4
-                    if n and not np.all(count == count[0]):
+                    if n and not np.all(counts == counts[0]):
                         raise Unsupported("message sequences of varying length")
-                    c = int(count[0]) if n else 0
+                    c = int(counts[0]) if n else 0
                 else:
                     c = op.length
-                per: list[dict[str, Any]] = []
+                per: list[ColumnTable] = []
                 for _ in range(c):
-                    sub: dict[str, Any] = {}
+                    sub: ColumnTable = {}
                     off = self.run(op.sub, off, sub)
                     per.append(sub)
                 for name in leaf_paths(op.sub):
                     key = f"{op.path}.{name}"
+                    first = per[0][name] if c else None
                     if c == 0:
                         cols[key] = np.zeros((n, 0))
-                    elif isinstance(per[0][name], np.ndarray) and per[0][name].ndim == 1:
-                        cols[key] = np.stack([p[name] for p in per], axis=1)
+                    elif isinstance(first, np.ndarray) and first.ndim == 1:
+                        # the same leaf of every element of a message is of one kind (`run` is deterministic)
+                        cols[key] = np.stack(cast("list[GenericArray]", [p[name] for p in per]), axis=1)
                     else:
                         cols[key] = [tuple(p[name][i] for p in per) for i in range(n)]
             else:  # pragma: no cover - compile_plan yields only the kinds above
                 raise Unsupported(kind)
         return off
 
-    def string(self, off: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def string(self, off: IntArray) -> tuple[IntArray, ObjectArray]:
         n = off.shape[0]
         if not self.ros1:
             off = _align(off, 4)
@@ -283,6 +309,7 @@ class _Decoder:
             raise Unsupported("string without terminator")
         start = self.base + off + 4
         self.check(off + 4 + length)
+        out: ObjectArray
         if n and np.all(nchar == nchar[0]):
             block = _gather(self.buf, start, int(nchar[0]))
             if block.shape[1] == 0:
@@ -302,7 +329,7 @@ class _Decoder:
         return off + 4 + length, out
 
 
-def _rows_of_tuples(vals: list[np.ndarray], n: int) -> np.ndarray:
+def _rows_of_tuples(vals: list[ObjectArray], n: int) -> ObjectArray:
     out = np.empty(n, dtype=object)
     for i in range(n):
         out[i] = tuple(str(v[i]) for v in vals)
@@ -310,8 +337,8 @@ def _rows_of_tuples(vals: list[np.ndarray], n: int) -> np.ndarray:
 
 
 def decode_columns(
-    ops: tuple[Op, ...], raw: bytes, starts: np.ndarray, lengths: np.ndarray, ros1: bool = False
-) -> dict[str, Any]:
+    ops: tuple[Op, ...], raw: bytes, starts: NDArray[np.intp], lengths: NDArray[np.intp], ros1: bool = False
+) -> ColumnTable:
     """Decode every message of one topic at once.
 
     Args:
@@ -327,22 +354,22 @@ def decode_columns(
     Raises:
         Unsupported: the fast path cannot decode these payloads (use `decode_objects`).
     """
-    starts = np.asarray(starts, np.int64)
-    lengths = np.asarray(lengths, np.int64)
-    n = starts.shape[0]
+    start = np.asarray(starts, np.int64)
+    length = np.asarray(lengths, np.int64)
+    n = start.shape[0]
     buf = np.frombuffer(raw, np.uint8)
     if n == 0:
         return {}
     if not ros1:
-        if np.any(lengths < 4):
+        if np.any(length < 4):
             raise Unsupported("payload shorter than the CDR header")
-        head = _gather(buf, starts, 2)
+        head = _gather(buf, start, 2)
         if np.any(head[:, 0] != 0) or np.any(head[:, 1] != 1):
             raise Unsupported("not little-endian CDR")
-    if np.any(starts < 0) or np.any(starts + lengths > buf.shape[0]):
+    if np.any(start < 0) or np.any(start + length > buf.shape[0]):
         raise Unsupported("payload outside the buffer")
     try:
-        return _decode_runs(ops, raw, buf, starts, lengths, ros1)
+        return _decode_runs(ops, raw, buf, start, length, ros1)
     except IndexError as exc:
         raise Unsupported(str(exc)) from None
 
@@ -355,7 +382,7 @@ class _Layout:
     """Byte layout of one message whose strings and sequence lengths are those of every message."""
 
     numeric: list[tuple[str, int, str, int | None, bool]]  # (path, offset, dtype, count or None, is_bool)
-    const: dict[str, Any]  # string / string-tuple columns (same in every message)
+    const: dict[str, str | tuple[str, ...]]  # string / string-tuple columns (same in every message)
     checks: list[tuple[int, int]]  # byte ranges (offset, size) that must equal message 0's
     size: int
 
@@ -429,12 +456,12 @@ def _layout(ops: tuple[Op, ...], data: bytes | memoryview, ros1: bool) -> _Layou
     return out
 
 
-def _decode_fixed(ops: tuple[Op, ...], buf: np.ndarray, starts: np.ndarray, length: int, ros1: bool) -> dict[str, Any]:
+def _decode_fixed(ops: tuple[Op, ...], buf: ByteArray, starts: IntArray, length: int, ros1: bool) -> ColumnTable:
     """All messages have the same length: view them as one structured array (one gather for the topic)."""
     hdr = 0 if ros1 else 4
     n = starts.shape[0]
     first = int(starts[0])
-    lay = _layout(ops, memoryview(buf)[first + hdr : first + length], ros1)
+    lay = _layout(ops, buf.data[first + hdr : first + length], ros1)
     if length - hdr - lay.size < 0 or length - hdr - lay.size >= 8:
         raise Unsupported("payload size does not match its type")
     if n > 1 and np.all(np.diff(starts) == length):
@@ -445,7 +472,7 @@ def _decode_fixed(ops: tuple[Op, ...], buf: np.ndarray, starts: np.ndarray, leng
         idx = np.concatenate([np.arange(o, o + k) for o, k in lay.checks]) + hdr
         if not (block[:, idx] == block[0, idx]).all():
             raise Unsupported("strings or sequence lengths differ between messages")
-    cols: dict[str, Any] = {}
+    cols: ColumnTable = {}
     if lay.numeric:
         names = [f"f{i}" for i in range(len(lay.numeric))]
         formats = [np.dtype(d) if c is None else np.dtype((d, (c,))) for _, _, d, c, _ in lay.numeric]
@@ -483,14 +510,23 @@ _GATHER_LIMIT = 1 << 23  # bytes gathered into one block at most (else per-field
 _STRUCT_U32 = struct.Struct("<I")
 
 
+# The fields of one message in order, each pointing into the layout's lists: ("num", path, k, is_bool) for
+# `nums[k]`, ("str", path, j) for `strs[j]`, ("strs", path, [j, ...]), ("msg", path, [fields of each element], ops).
+_NumNode: TypeAlias = tuple[Literal["num"], str, int, bool]
+_StrNode: TypeAlias = tuple[Literal["str"], str, int]
+_StrsNode: TypeAlias = tuple[Literal["strs"], str, list[int]]
+_MsgNode: TypeAlias = tuple[Literal["msg"], str, "list[list[_Node]]", tuple[Op, ...]]
+_Node: TypeAlias = _NumNode | _StrNode | _StrsNode | _MsgNode
+
+
 @dataclass
 class _RunLayout:
     """Where every field of one message sits (offsets after the CDR header)."""
 
-    nums: list[tuple[int, np.dtype, int | None]]  # (offset, dtype, count or None for a scalar)
+    nums: list[tuple[int, np.dtype[np.generic[object]], int | None]]  # (offset, dtype, count or None for a scalar)
     strs: list[tuple[int, int]]  # (offset of the characters, number of characters)
     lens: list[int]  # offsets of the u32 length fields
-    tree: list[tuple[Any, ...]]  # ("num", path, k, is_bool) | ("str", path, j) | ("strs", path, [j]) | ("msg", ...)
+    tree: list[_Node]
     size: int
 
 
@@ -529,15 +565,16 @@ def _walk_layout(ops: tuple[Op, ...], data: memoryview, ros1: bool) -> _RunLayou
         pos += size
         return len(lay.strs) - 1
 
-    def walk(ops: tuple[Op, ...]) -> list[tuple[Any, ...]]:
+    def walk(ops: tuple[Op, ...]) -> list[_Node]:
         nonlocal pos
-        nodes: list[tuple[Any, ...]] = []
+        nodes: list[_Node] = []
         for op in ops:
             kind = op.kind
             if kind in ("prim", "array", "seq"):
                 dt = np.dtype(op.dtype)
+                count: int | None
                 if kind == "seq":
-                    count: int | None = length()
+                    count = length()
                     if count * dt.itemsize > n - pos:
                         raise Unsupported("short message")
                 else:
@@ -571,12 +608,12 @@ def _walk_layout(ops: tuple[Op, ...], data: memoryview, ros1: bool) -> _RunLayou
 class _Run:
     """Read access to the payloads of messages that share one layout."""
 
-    def __init__(self, buf: np.ndarray, pos: np.ndarray, size: int) -> None:
+    def __init__(self, buf: ByteArray, pos: IntArray, size: int) -> None:
         self.buf, self.pos, self.size = buf, pos, size
         self.m = int(pos.shape[0])
         stride = int(pos[1] - pos[0]) if self.m > 1 else size
         self.stride = stride if stride >= size and (self.m < 3 or np.all(np.diff(pos) == stride)) else 0
-        self.block: np.ndarray | None = None
+        self.block: ByteArray | None = None
         if size == 0:
             self.stride, self.block = 0, np.zeros((self.m, 0), np.uint8)
         elif not self.stride and self.m * size <= _GATHER_LIMIT:
@@ -584,7 +621,7 @@ class _Run:
             rows = np.ndarray((buf.shape[0] - size + 1,), np.dtype((np.void, size)), buf, 0, (1,))
             self.block = rows[pos].view(np.uint8).reshape(self.m, size)
 
-    def record(self, fields: list[tuple[int, np.dtype, int | None]]) -> np.ndarray | None:
+    def record(self, fields: list[tuple[int, np.dtype[np.generic[object]], int | None]]) -> NDArray[np.void] | None:
         """All numeric fields as one structured array of the run (a view of the topic's bytes when spaced evenly)."""
         if not fields:
             return None
@@ -602,7 +639,7 @@ class _Run:
             return self.block.view(dtype).reshape(self.m)
         return None
 
-    def field(self, off: int, dt: np.dtype, count: int | None) -> Any:
+    def field(self, off: int, dt: np.dtype[np.generic[object]], count: int | None) -> GenericArray | list[GenericArray]:
         """One numeric field read message by message (runs too large to gather into one block)."""
         k = 1 if count is None else count
         vals = [np.frombuffer(self.buf, dt, k, int(p) + off) for p in self.pos.tolist()]
@@ -610,7 +647,7 @@ class _Run:
             return np.concatenate(vals)
         return vals if k * dt.itemsize > 4096 else np.stack(vals)
 
-    def chars(self, off: int, nchar: int) -> np.ndarray:
+    def chars(self, off: int, nchar: int) -> ObjectArray:
         """Decoded strings (object array) at one position of every message."""
         if nchar == 0:
             return np.full(self.m, "", dtype=object)
@@ -627,17 +664,17 @@ class _Run:
         return names[inv.reshape(-1)]
 
 
-def _tuples(cols: list[np.ndarray], m: int) -> np.ndarray:
+def _tuples(cols: list[ObjectArray], m: int) -> ObjectArray:
     """Object array of m tuples, the i-th holding element i of each column."""
     if not cols or all(c[0] is c[-1] and (c == c[0]).all() for c in cols):
         return np.fromiter(itertools.repeat(tuple(c[0] for c in cols), m), dtype=object, count=m)
     return np.fromiter(zip(*cols, strict=True), dtype=object, count=m)
 
 
-def _run_columns(lay: _RunLayout, run: _Run) -> dict[str, Any]:
+def _run_columns(lay: _RunLayout, run: _Run) -> ColumnTable:
     """Column table of one run (the conventions of `flatten_objects`)."""
     rec = run.record(lay.nums)
-    nums: list[Any] = []
+    nums: list[Column] = []
     for k, (off, dt, count) in enumerate(lay.nums):
         if count == 0:
             nums.append(np.zeros((run.m, 0), dt))
@@ -650,16 +687,16 @@ def _run_columns(lay: _RunLayout, run: _Run) -> dict[str, Any]:
     return _tree_columns(lay.tree, nums, strs, run.m)
 
 
-def _tree_columns(tree: list[tuple[Any, ...]], nums: list[Any], strs: list[np.ndarray], m: int) -> dict[str, Any]:
-    cols: dict[str, Any] = {}
+def _tree_columns(tree: list[_Node], nums: list[Column], strs: list[ObjectArray], m: int) -> ColumnTable:
+    cols: ColumnTable = {}
     for node in tree:
-        kind, path = node[0], node[1]
-        if kind == "num":
+        path = node[1]
+        if node[0] == "num":
             v = nums[node[2]]
             cols[path] = v.astype(bool) if node[3] and isinstance(v, np.ndarray) else v
-        elif kind == "str":
+        elif node[0] == "str":
             cols[path] = strs[node[2]]
-        elif kind == "strs":
+        elif node[0] == "strs":
             cols[path] = _tuples([strs[j] for j in node[2]], m)
         else:
             elems, sub = node[2], node[3]
@@ -671,31 +708,32 @@ def _tree_columns(tree: list[tuple[Any, ...]], nums: list[Any], strs: list[np.nd
                     continue
                 vals = [p[name] for p in per]
                 if all(isinstance(v, np.ndarray) and v.ndim == 1 and v.dtype != object for v in vals):
-                    cols[key] = np.stack(vals, axis=1)
+                    cols[key] = np.stack(cast("list[GenericArray]", vals), axis=1)  # every one an array (just checked)
                 else:
                     cols[key] = list(zip(*vals, strict=True))
     return cols
 
 
-def _merge_runs(parts: list[tuple[np.ndarray, dict[str, Any]]], n: int, paths: list[str]) -> dict[str, Any]:
+def _merge_runs(parts: list[tuple[IntArray, ColumnTable]], n: int, paths: list[str]) -> ColumnTable:
     """One column table from the tables of runs (each with the message indices it holds)."""
     if len(parts) == 1:
         return {p: parts[0][1][p] for p in paths}
-    out: dict[str, Any] = {}
+    out: ColumnTable = {}
     for p in paths:
         vals = [c[p] for _, c in parts]
-        if all(isinstance(v, np.ndarray) for v in vals) and len({(v.dtype, v.shape[1:]) for v in vals}) == 1:
-            arr = np.empty((n, *vals[0].shape[1:]), vals[0].dtype)
+        arrays = cast("list[GenericArray]", vals)  # read as arrays only once every one is checked to be one
+        if all(isinstance(v, np.ndarray) for v in vals) and len({(v.dtype, v.shape[1:]) for v in arrays}) == 1:
+            arr = np.empty((n, *arrays[0].shape[1:]), arrays[0].dtype)
             for (idx, _), v in zip(parts, vals, strict=True):
                 arr[idx] = v
             out[p] = arr
         elif (
             all(isinstance(v, np.ndarray) and v.ndim >= 2 and v.dtype != object for v in vals)
-            and len({(v.dtype, v.shape[2:]) for v in vals}) == 1
+            and len({(v.dtype, v.shape[2:]) for v in arrays}) == 1
         ):  # numeric rows whose length differs between runs
-            out[p] = Ragged.from_parts(n, [(idx, v) for (idx, _), v in zip(parts, vals, strict=True)])
+            out[p] = Ragged.from_parts(n, [(idx, v) for (idx, _), v in zip(parts, arrays, strict=True)])
         else:
-            rows: list[Any] = [None] * n
+            rows: list[object] = [None] * n
             for (idx, _), v in zip(parts, vals, strict=True):
                 for i, x in zip(idx.tolist(), v, strict=True):
                     rows[i] = x
@@ -704,8 +742,8 @@ def _merge_runs(parts: list[tuple[np.ndarray, dict[str, Any]]], n: int, paths: l
 
 
 def _decode_runs(
-    ops: tuple[Op, ...], raw: bytes, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, ros1: bool
-) -> dict[str, Any]:
+    ops: tuple[Op, ...], raw: bytes, buf: ByteArray, starts: IntArray, lengths: IntArray, ros1: bool
+) -> ColumnTable:
     """Decode a topic as runs of messages sharing a layout (see above).
 
     Raises:
@@ -715,7 +753,7 @@ def _decode_runs(
     n = starts.shape[0]
     pos, size = starts + hdr, lengths - hdr
     left = np.ones(n, bool)
-    parts: list[tuple[np.ndarray, dict[str, Any]]] = []
+    parts: list[tuple[IntArray, ColumnTable]] = []
     mv = memoryview(raw)
     while True:
         rest = np.flatnonzero(left)
@@ -724,7 +762,7 @@ def _decode_runs(
         if len(parts) >= MAX_RUN_LAYOUTS and rest.size > 1:
             try:
                 dec = _Decoder(buf, raw, pos[rest], starts[rest] + lengths[rest], ros1)
-                cols: dict[str, Any] = {}
+                cols: ColumnTable = {}
                 off = dec.run(ops, np.zeros(rest.size, np.int64), cols)
                 slack = size[rest] - off
                 if np.any(slack < 0) or np.any(slack >= 8):
@@ -753,7 +791,9 @@ def _decode_runs(
     return _merge_runs(parts, n, leaf_paths(ops))
 
 
-def decode_objects(store: Any, msgtype: str, ops: tuple[Op, ...], payloads: list[bytes], ros1: bool) -> dict[str, Any]:
+def decode_objects(
+    store: Typestore, msgtype: str, ops: tuple[Op, ...], payloads: list[bytes], ros1: bool
+) -> ColumnTable:
     """Per-message fallback: rosbags deserializes each payload; the objects are flattened into columns.
 
     Raises:
@@ -764,15 +804,15 @@ def decode_objects(store: Any, msgtype: str, ops: tuple[Op, ...], payloads: list
     return flatten_objects(objs, ops)
 
 
-def _get(obj: Any, path: str) -> Any:
+def _get(obj: object, path: str) -> object:
     for part in path.split("."):
         obj = getattr(obj, part)
     return obj
 
 
-def flatten_objects(objs: list[Any], ops: tuple[Op, ...], prefix: str = "") -> dict[str, Any]:
+def flatten_objects(objs: Sequence[object], ops: tuple[Op, ...], prefix: str = "") -> ColumnTable:
     """Flatten rosbags message objects into the column table `decode_columns` would produce."""
-    cols: dict[str, Any] = {}
+    cols: ColumnTable = {}
     n = len(objs)
     for op in ops:
         rel = op.path[len(prefix) :] if prefix else op.path
@@ -783,7 +823,7 @@ def flatten_objects(objs: list[Any], ops: tuple[Op, ...], prefix: str = "") -> d
             cols[op.path] = np.array([str(v) for v in vals], dtype=object).reshape(n)
         elif op.kind in ("sarray", "sseq"):
             out = np.empty(n, dtype=object)
-            for i, v in enumerate(vals):
+            for i, v in enumerate(cast("list[list[str]]", vals)):  # rosbags: a list of str per message
                 out[i] = tuple(str(s) for s in v)
             cols[op.path] = out
         elif op.kind in ("array", "seq"):
@@ -794,23 +834,24 @@ def flatten_objects(objs: list[Any], ops: tuple[Op, ...], prefix: str = "") -> d
             else:
                 cols[op.path] = arrs
         else:  # mseq / marray
-            counts = {len(v) for v in vals}
+            elems = cast("list[list[object]]", vals)  # rosbags: a list of message objects per message
+            counts = {len(v) for v in elems}
             names = leaf_paths(op.sub)
             if len(counts) <= 1:
                 c = counts.pop() if counts else 0
-                per = [flatten_objects([v[j] for v in vals], op.sub) for j in range(c)]
+                per = [flatten_objects([v[j] for v in elems], op.sub) for j in range(c)]
                 for name in names:
                     key = f"{op.path}.{name}"
+                    first = per[0][name] if c else None
                     if c == 0:
                         cols[key] = np.zeros((n, 0))
-                    elif (
-                        isinstance(per[0][name], np.ndarray) and per[0][name].ndim == 1 and per[0][name].dtype != object
-                    ):
-                        cols[key] = np.stack([p[name] for p in per], axis=1)
+                    elif isinstance(first, np.ndarray) and first.ndim == 1 and first.dtype != object:
+                        # the same leaf of every element is of one kind (flatten_objects is deterministic)
+                        cols[key] = np.stack(cast("list[GenericArray]", [p[name] for p in per]), axis=1)
                     else:
                         cols[key] = [tuple(p[name][i] for p in per) for i in range(n)]
             else:
-                subs = [flatten_objects(list(v), op.sub) if v else None for v in vals]
+                subs = [flatten_objects(list(v), op.sub) if v else None for v in elems]
                 for name in names:
                     cols[f"{op.path}.{name}"] = [np.asarray(s[name]) if s is not None else np.zeros(0) for s in subs]
     return cols
@@ -821,8 +862,8 @@ def flatten_objects(objs: list[Any], ops: tuple[Op, ...], prefix: str = "") -> d
 
 class _Writes:
     def __init__(self) -> None:
-        self.fixed: list[tuple[np.ndarray, np.ndarray]] = []  # (offset (N,), bytes (N, s) or (s,))
-        self.var: list[tuple[np.ndarray, np.ndarray, list[bytes]]] = []  # (offset, inverse, unique fragments)
+        self.fixed: list[tuple[IntArray, ByteArray]] = []  # (offset (N,), bytes (N, s) or (s,))
+        self.var: list[tuple[IntArray, IntArray, list[bytes]]] = []  # (offset, inverse, unique fragments)
 
 
 def _string_fragment(s: str, ros1: bool) -> bytes:
@@ -842,8 +883,8 @@ def _strings_fragment(items: tuple[str, ...], ros1: bool, with_count: bool) -> b
     return bytes(out)
 
 
-def _unique_fragments(values: Any, make: Any, n: int) -> tuple[np.ndarray, list[bytes]]:
-    cache: dict[Any, int] = {}
+def _unique_fragments(values: Iterable[_H], make: Callable[[_H], bytes], n: int) -> tuple[IntArray, list[bytes]]:
+    cache: dict[_H, int] = {}
     frags: list[bytes] = []
     inv = np.empty(n, np.int64)
     for i, v in enumerate(values):
@@ -856,15 +897,15 @@ def _unique_fragments(values: Any, make: Any, n: int) -> tuple[np.ndarray, list[
 
 
 def encode_columns_general(
-    ops: tuple[Op, ...], cols: dict[str, Any], n: int, ros1: bool = False
-) -> tuple[bytes, np.ndarray]:
+    ops: tuple[Op, ...], cols: Mapping[str, Column], n: int, ros1: bool = False
+) -> tuple[bytes, IntArray]:
     """`encode_columns` without the fixed-layout shortcut (per-message offsets throughout)."""
     return encode_columns(ops, cols, n, ros1, _fixed=False)
 
 
 def encode_columns(
-    ops: tuple[Op, ...], cols: dict[str, Any], n: int, ros1: bool = False, _fixed: bool = True
-) -> tuple[bytes, np.ndarray]:
+    ops: tuple[Op, ...], cols: Mapping[str, Column], n: int, ros1: bool = False, _fixed: bool = True
+) -> tuple[bytes, IntArray]:
     """Serialize `n` messages from a column table (the inverse of `decode_columns`).
 
     Missing columns default to zero / empty string / empty sequence (e.g. ROS1 ``header.seq``).
@@ -914,8 +955,8 @@ def encode_columns(
 
 
 def _encode_ops(
-    ops: tuple[Op, ...], cols: dict[str, Any], n: int, ros1: bool, off: np.ndarray, w: _Writes
-) -> np.ndarray:
+    ops: tuple[Op, ...], cols: Mapping[str, Column], n: int, ros1: bool, off: IntArray, w: _Writes
+) -> IntArray:
     for op in ops:
         val = cols.get(op.path)
         if op.kind in ("prim", "array"):
@@ -938,9 +979,10 @@ def _encode_ops(
         elif op.kind in ("sseq", "sarray"):
             if not ros1:
                 off = _align(off, 4)
-            values = [()] * n if val is None else [tuple(str(s) for s in v) for v in val]
+            seqs = cast("Iterable[Iterable[object]]", val)  # a string-list column: one sequence of str per message
+            items: list[tuple[str, ...]] = [()] * n if val is None else [tuple(str(s) for s in v) for v in seqs]
             with_count = op.kind == "sseq"
-            inv, frags = _unique_fragments(values, lambda v, c=with_count: _strings_fragment(v, ros1, c), n)
+            inv, frags = _unique_fragments(items, partial(_strings_fragment, ros1=ros1, with_count=with_count), n)
             w.var.append((off, inv, frags))
             off = off + np.array([len(f) for f in frags], np.int64)[inv]
         elif op.kind == "seq":
@@ -974,8 +1016,8 @@ def _encode_ops(
     return off
 
 
-def _first_row(cols: dict[str, Any]) -> dict[str, Any]:
-    out = {}
+def _first_row(cols: Mapping[str, Column]) -> ColumnTable:
+    out: ColumnTable = {}
     for k, v in cols.items():
         if isinstance(v, np.ndarray):
             out[k] = v[:1]
@@ -984,7 +1026,7 @@ def _first_row(cols: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _encode_fixed(ops: tuple[Op, ...], cols: dict[str, Any], n: int, ros1: bool) -> tuple[bytes, np.ndarray]:
+def _encode_fixed(ops: tuple[Op, ...], cols: Mapping[str, Column], n: int, ros1: bool) -> tuple[bytes, IntArray]:
     """Every message has the same layout (constant strings, equal sequence lengths): fill a structured array.
 
     Raises:
