@@ -18,10 +18,10 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.text import Text
 
-from sa_cli.outputs import to_jsonable
+if TYPE_CHECKING:  # rich.progress and sa_cli.outputs are imported where used: `sa --help` needs neither
+    from rich.progress import Progress
 
 T = TypeVar("T")
 
@@ -190,6 +190,8 @@ def echo(message: object = "") -> None:
 
 def print_json(obj: Any) -> None:
     """Print `obj` as JSON on stdout (plain, machine-readable)."""
+    from sa_cli.outputs import to_jsonable
+
     typer.echo(json.dumps(to_jsonable(obj), indent=2))
 
 
@@ -218,6 +220,8 @@ def print_result(result: Any, failures: Iterable[Any] | None = None) -> None:
 
     `failures` defaults to the result's own ``failures`` field, normalized by `failure_list`.
     """
+    from sa_cli.outputs import to_jsonable
+
     doc = to_jsonable(result)
     doc["failures"] = failure_list((doc.get("failures") or []) if failures is None else failures)
     print_json(doc)
@@ -236,6 +240,8 @@ def progress(items: Iterable[T], description: str, total: int | None = None) -> 
     """Iterate with a rich progress bar on stderr (hidden with --quiet or when not a terminal)."""
     items = list(items) if total is None and not hasattr(items, "__len__") else items
     n = total if total is not None else len(items)  # type: ignore[arg-type]
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
         console=err_console, disable=bar_hidden(), transient=True,
@@ -255,6 +261,8 @@ def progress_callback(description: str, total: int) -> tuple[Progress, Any]:
         with bar:
             run(..., on_progress=advance)
     """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     bar = Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
         console=err_console, disable=bar_hidden(), transient=True,
