@@ -12,14 +12,19 @@ import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sa_cli.data import IntArray
 from sa_cli.errors import LogFormatError
 from sa_cli.replay import codec
+from sa_cli.replay.codec import ColumnTable
 from sa_cli.replay.mcap_io import RawTopic, read_mcap
 from sa_cli.replay.msgs import fresh_typestore, normalize_type, register_embedded, typestore
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 RECORDING_SUFFIXES = (".mcap", ".bag")
 
@@ -34,15 +39,15 @@ class DecodedTopic:
 
     topic: str
     msgtype: str
-    log_ns: np.ndarray
-    cols: dict[str, Any]
+    log_ns: IntArray
+    cols: ColumnTable
     declared: int | None = None
 
     @property
     def count(self) -> int:
         return int(self.log_ns.shape[0])
 
-    def stamps(self, time_source: str = "header") -> np.ndarray:
+    def stamps(self, time_source: str = "header") -> IntArray:
         """Header stamps (ns) when the type has a header with non-zero stamps, else the log times."""
         sec, nsec = self.cols.get("header.stamp.sec"), self.cols.get("header.stamp.nanosec")
         if time_source == "header" and sec is not None and nsec is not None:
@@ -190,17 +195,17 @@ class TypeResolver:
     """
 
     def __init__(self) -> None:
-        self.stores: dict[int, Any] = {}
+        self.stores: dict[int, Typestore] = {}
         self.plans: dict[tuple[int, str], tuple[codec.Op, ...]] = {}
         self.pending: dict[int, list[tuple[str, str, str]]] = {}
 
-    def store(self, ros_version: int) -> Any:
+    def store(self, ros_version: int) -> Typestore:
         """The store for a ROS version: the shared one until a file's own type must be registered."""
         if self.pending.get(ros_version):
             return self._own_store(ros_version)
         return self.stores.get(ros_version) or typestore(ros_version)
 
-    def _own_store(self, ros_version: int) -> Any:
+    def _own_store(self, ros_version: int) -> Typestore:
         if ros_version not in self.stores:
             self.stores[ros_version] = fresh_typestore(ros_version)
         for mt, text, fmt in self.pending.pop(ros_version, []):
@@ -276,7 +281,7 @@ def decode_raw(rt: RawTopic, resolver: TypeResolver) -> DecodedTopic:
     return DecodedTopic(rt.topic, mt, rt.log_ns, cols, rt.declared)
 
 
-def _flatten_json(obj: Any, prefix: str, out: dict[str, Any]) -> None:
+def _flatten_json(obj: object, prefix: str, out: dict[str, object]) -> None:
     if isinstance(obj, dict):
         for k, v in obj.items():
             _flatten_json(v, f"{prefix}{k}.", out)
@@ -284,7 +289,7 @@ def _flatten_json(obj: Any, prefix: str, out: dict[str, Any]) -> None:
         out[prefix[:-1]] = obj
 
 
-def decode_json(rt: RawTopic) -> dict[str, Any]:
+def decode_json(rt: RawTopic) -> ColumnTable:
     """Columns of a JSON-encoded topic (nested objects flattened with dots; numbers as float64/int64).
 
     Raises:
@@ -292,17 +297,17 @@ def decode_json(rt: RawTopic) -> dict[str, Any]:
     """
     import json
 
-    rows = []
+    rows: list[dict[str, object]] = []
     for i, payload in enumerate(rt.payloads()):
         try:
             obj = json.loads(payload)
         except (ValueError, UnicodeDecodeError) as exc:
             raise LogFormatError(f"{rt.topic}: message {i} is not valid JSON ({exc})") from None
-        flat: dict[str, Any] = {}
+        flat: dict[str, object] = {}
         _flatten_json(obj if isinstance(obj, dict) else {"data": obj}, "", flat)
         rows.append(flat)
     keys = sorted({k for r in rows for k in r})
-    cols: dict[str, Any] = {}
+    cols: ColumnTable = {}
     for k in keys:
         vals = [r.get(k) for r in rows]
         if all(isinstance(v, bool) for v in vals):
@@ -394,7 +399,7 @@ class Message:
     topic: str
     msgtype: str
     log_time_ns: int
-    msg: Any
+    msg: object  # a rosbags message object, or a `bag2csv.CsvMessage` row of a bag2csv folder
 
 
 class MessageReader:
