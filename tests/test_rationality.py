@@ -14,19 +14,18 @@ from sa_cli.algorithms.rationality import (
     FitError,
     RationalityConfig,
     RowEvaluator,
-    _mean_loss,
-    _parabolic_argmin,
     fit_beta,
     fit_betas,
     fit_scalar,
+    golden_section,
     leave_one_out_reference,
-    lockstep_minimize_scalar,
-    paired_test,
+    mean_loss,
     step_losses,
 )
 from sa_cli.errors import ConfigError
 from sa_cli.pipelines.fit_beta_synth import rational_subjects, rational_trial
 from sa_cli.replay.trial import Trial, TrialInfo
+from sa_cli.stats.paired import paired_test
 
 # RBII-2's θ̄ averages the last 2 s of input steps; with input at every step the generated likelihood
 # matches RBII-2 exactly only when the window is one step long (see fit_beta_synth).
@@ -181,38 +180,61 @@ def test_subject_without_usable_trials() -> None:
 # -------------------------------------------------------------------------------- search and bootstrap
 
 
-def test_lockstep_minimize_equals_independent_runs() -> None:
-    centres = np.array([0.3, -1.2, 2.0, 0.05])
+def test_golden_section_agrees_with_scipy_bounded_brent() -> None:
+    # Several smooth unimodal objectives minimised together; scipy's bounded Brent on each alone.
+    centres = np.array([0.3, -1.2, 2.0, 0.05, 0.999])
     funcs = [lambda x, c=c: (x - c) ** 2 + 0.1 * np.sin(3 * x) for c in centres]
-    bounds = [(-2.0, 1.0), (-3.0, 0.0), (1.0, 3.0), (-1.0, 1.0)]
-    calls = []
+    lo = np.array([-2.0, -3.0, 1.0, -1.0, 0.5])
+    hi = np.array([1.0, 0.0, 3.0, 1.0, 1.0])
+    calls: list[int] = []
 
-    def evaluate(ids: list[int], xs: np.ndarray) -> np.ndarray:
-        calls.append(len(ids))
-        return np.array([funcs[i](x) for i, x in zip(ids, xs, strict=True)])
+    def objective(problems: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        calls.append(len(problems))
+        return np.array([funcs[p](x) for p, x in zip(problems, xs, strict=True)])
 
-    got = lockstep_minimize_scalar(bounds, evaluate, xatol=1e-6)
-    for f, b, res in zip(funcs, bounds, got, strict=True):
-        ref = minimize_scalar(f, bounds=b, method="bounded", options={"xatol": 1e-6})
-        assert res.x == ref.x and res.nfev == ref.nfev
-    assert max(calls) == 4 and sum(calls) == sum(r.nfev for r in got)
+    xatol = 1e-6
+    got = golden_section(lo, hi, objective, xatol)
+    for p, f in enumerate(funcs):
+        ref = minimize_scalar(f, bounds=(lo[p], hi[p]), method="bounded", options={"xatol": xatol})
+        # both converge to the same minimiser: within xatol (the golden bracket's final width)
+        assert abs(got.x[p] - ref.x) <= xatol, (p, got.x[p], ref.x)
+        assert got.fun[p] == pytest.approx(f(got.x[p]), abs=0)
+    # one batch for the two first points of every problem, then one batch per iteration
+    assert calls[0] == 2 * len(funcs) and all(c <= len(funcs) for c in calls[1:])
+    assert sum(calls) == int(got.nfev.sum())
+    # bracket 3 wide → ceil(log(1e-6 / 3) / log(0.618)) = 31 iterations after the two first points
+    assert got.nfev[0] == 2 + 31
 
 
-def test_lockstep_minimize_propagates_errors() -> None:
-    def evaluate(ids: list[int], xs: np.ndarray) -> np.ndarray:
-        raise RuntimeError("engine failed")
+def test_golden_section_on_fit_losses_agrees_with_minimize_scalar() -> None:
+    # The refinement of fit_scalar against scipy's bounded Brent on the very same engine losses.
+    trials = rational_subjects([0.8, 4.0], seed=21, n_training=3, n_steps=150, cfg=ONE_STEP)
+    by = _by_subject(trials)
+    rcfg = RationalityConfig(bootstrap=0)
+    fits = fit_scalar(by, "rbii2", "beta", rcfg.grid(), ONE_STEP, rcfg=rcfg)
+    log_grid = np.log(rcfg.grid())
+    for s, fit in fits.items():
+        ev = RowEvaluator(by[s], "rbii2", "beta", ONE_STEP)
+        rows = np.arange(len(by[s]))
 
-    with pytest.raises(RuntimeError, match="engine failed"):
-        lockstep_minimize_scalar([(0.0, 1.0), (0.0, 2.0)], evaluate, xatol=1e-3)
+        def loss(x: float, ev: RowEvaluator = ev, rows: np.ndarray = rows) -> float:
+            sums, counts = ev(rows, np.full(rows.size, np.exp(x)))
+            return float(mean_loss(sums, counts, "trials"))
+
+        j = int(np.argmin(fit.curve))
+        ref = minimize_scalar(loss, bounds=(log_grid[j - 1], log_grid[j + 1]), method="bounded",
+                              options={"xatol": rcfg.xatol})
+        # stated tolerance: |ln β*_golden − ln β*_Brent| ≤ xatol (1e-3, i.e. 0.1 % in β)
+        assert abs(np.log(fit.value) - ref.x) <= rcfg.xatol, (s, fit.value, np.exp(ref.x))
+        assert fit.loss <= ref.fun + 1e-9
+        assert fit.n_evaluations == 2 + 13  # two grid cells (0.46 in ln β) down to 1e-3
 
 
-def test_parabolic_vertex_is_exact_on_a_parabola() -> None:
-    x = np.log(np.geomspace(0.01, 100, 11))
-    vertex = x[4] + 0.37 * (x[1] - x[0])
-    curves = np.stack([(x - vertex) ** 2 + 1.0, (x - x[0]) ** 2])
-    got = _parabolic_argmin(x, curves)
-    assert got[0] == pytest.approx(vertex, abs=1e-12)
-    assert got[1] == x[0]
+def test_golden_section_with_nothing_to_do() -> None:
+    got = golden_section(np.zeros(0), np.zeros(0), lambda p, x: x, 1e-3)
+    assert got.x.size == 0
+    got = golden_section(np.array([1.0]), np.array([1.0]), lambda p, x: (x - 1.0) ** 2, 1e-3)
+    assert got.x[0] == 1.0 and got.nfev[0] == 2
 
 
 def test_bootstrap_is_seeded_and_per_subject() -> None:
@@ -327,5 +349,5 @@ def test_fit_kappa_of_rbii1_by_name_matches_engine_runs() -> None:
 def test_mean_loss_per_trajectory_then_over_trajectories_by_hand() -> None:
     # Two trajectories: summed losses 2 over 4 steps and 1 over 1 step.
     sums, counts = np.array([2.0, 1.0]), np.array([4, 1])
-    assert _mean_loss(sums, counts, "trials") == pytest.approx((2 / 4 + 1 / 1) / 2)  # eq. 6.9: 0.75
-    assert _mean_loss(sums, counts, "steps") == pytest.approx(3 / 5)  # pooled: 0.6
+    assert mean_loss(sums, counts, "trials") == pytest.approx((2 / 4 + 1 / 1) / 2)  # eq. 6.9: 0.75
+    assert mean_loss(sums, counts, "steps") == pytest.approx(3 / 5)  # pooled: 0.6

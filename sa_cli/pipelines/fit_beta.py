@@ -4,7 +4,8 @@ Reads recordings (`sa_cli.replay.load_many`), groups trials by subject, fits eve
 batched passes (`sa_cli.algorithms.rationality.fit_betas`), and writes
 
 * ``betas.csv`` (one row per subject: subject, group, interface, beta, logloss, n_trials, n_steps,
-  ci_low, ci_high, at_bound, n_trials_without_input) — what `sa infer replay --betas` reads;
+  ci_low, ci_high, at_bound, n_trials_without_input, ci_note — why an interval is NaN, empty when it is
+  finite) — what `sa infer replay --betas` reads;
 * ``betas_curves.csv`` beside it (subject, beta, logloss: the grid curve, for the report's figure);
 * with ``compare``: ``betas_compare.csv`` (per subject, held-out log-loss with its own β* and with
   ¬β*, the leave-one-subject-out mean of the other subjects' β*) and a paired test (Fig 6.9);
@@ -26,11 +27,9 @@ import pandas as pd
 from sa_cli.algorithms.inference import InferenceConfig
 from sa_cli.algorithms.rationality import (
     BetaFit,
-    PairedTest,
     RationalityConfig,
     fit_betas,
     leave_one_out_reference,
-    paired_test,
     score_values,
     usable_trials,
 )
@@ -39,11 +38,12 @@ from sa_cli.errors import LogFormatError, SchemaError
 from sa_cli.outputs import build_manifest, check_writable, write_json, write_table
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.replay.trial import Trial
+from sa_cli.stats.paired import PairedTest, paired_test
 from sa_cli.stats.posthoc import pairwise_ttests
 
 BETA_COLUMNS = [
     "subject", "group", "interface", "beta", "logloss", "n_trials", "n_steps", "ci_low", "ci_high", "at_bound",
-    "n_trials_without_input",
+    "n_trials_without_input", "ci_note",
 ]
 COMPARE_COLUMNS = [
     "subject", "group", "interface", "beta", "beta_other", "logloss_own", "logloss_other", "diff",
@@ -282,7 +282,7 @@ def fit_beta_trials(
             "subject": subject, "group": _describe(items, "group"), "interface": _describe(items, "interface"),
             "beta": fit.beta, "logloss": fit.logloss, "n_trials": fit.n_trials, "n_steps": fit.n_steps,
             "ci_low": fit.ci_low, "ci_high": fit.ci_high, "at_bound": fit.at_bound,
-            "n_trials_without_input": fit.n_trials_without_input,
+            "n_trials_without_input": fit.n_trials_without_input, "ci_note": fit.ci_note,
         })
         curve_rows.extend({"subject": subject, "beta": float(b), "logloss": float(v)}
                           for b, v in zip(fit.grid, fit.curve, strict=True))

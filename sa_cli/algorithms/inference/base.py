@@ -19,10 +19,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
+from sa_cli.data import BoolArray, FloatArray, IntArray
 from sa_cli.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -135,6 +136,52 @@ class Method(Protocol):
 
     def run(self, batch: TrialBatch, cfg: InferenceConfig, params: MethodParams) -> MethodResult:
         """All steps of the batch."""
+        ...
+
+
+Features = tuple[FloatArray, BoolArray]
+"""Parameter-free observation features of a batch, as RBII computes them: θ̄ (B, T, G) and has-input (B, T)."""
+
+InputsT = TypeVar("InputsT")
+
+
+@runtime_checkable
+class FeatureMethod(Protocol):
+    """Optional entry points of a method whose observation model does not depend on its parameters.
+
+    `fit-beta` computes `features` once per distinct trial and runs only `filter` per parameter value
+    (RBII does this; `sa_cli.algorithms.rationality.evaluate.RowEvaluator` checks with ``isinstance``).
+    """
+
+    def features(self, batch: TrialBatch, cfg: InferenceConfig) -> Features | None:
+        """The batch's parameter-free features (None when the method has none, e.g. RBII-1)."""
+        ...
+
+    def filter(
+        self, batch: TrialBatch, cfg: InferenceConfig, params: MethodParams, features: Features | None
+    ) -> MethodResult:
+        """The recursion over precomputed `features` (equal to ``run``)."""
+        ...
+
+
+@runtime_checkable
+class LossMethod(FeatureMethod, Protocol[InputsT]):
+    """A `FeatureMethod` that also accumulates the log-loss inside its recursion (eq. 6.8), for fitting.
+
+    ``prepare`` lays the batch out once (`InputsT`, e.g. RBII's `FilterInputs`); ``losses`` then runs
+    the recursion for rows (trial index, per-row parameters) and returns the summed log-loss against the
+    true goal and the number of steps with a known true goal per row.
+    """
+
+    def prepare(self, batch: TrialBatch, cfg: InferenceConfig, features: Features | None) -> InputsT:
+        """The batch and its features in the layout `losses` reads."""
+        ...
+
+    def losses(
+        self, inputs: InputsT, cfg: InferenceConfig, params: MethodParams, rows: IntArray, n_steps: int,
+        clip: float,
+    ) -> tuple[FloatArray, IntArray]:
+        """(sums (R,), counts (R,)) over the first `n_steps` steps, probabilities clipped to [clip, 1]."""
         ...
 
 
