@@ -53,9 +53,38 @@ class SimulationError(SaError):
 
 
 class CheckFailed(SaError):
-    """A requested check was run and failed (exit code 1, not 2)."""
+    """A requested check on a result was run and failed (exit code 1, not 2): an accuracy below
+    ``--min-accuracy``, problems found by ``sa study check``.
+
+    Inputs that could not be read are not a failed check: that is `PartialFailure`.
+    """
 
     exit_code = 1
+
+
+class PartialFailure(SaError):
+    """``--strict`` was given and some inputs of a batch command failed (exit code 2: they are bad inputs).
+
+    The contract every batch command keeps (docs/outputs.md, "--strict"):
+
+    - each failed input was already reported, one ``warning:`` line naming it (or in the ``failures`` of
+      ``--json``), and every other input was processed and its outputs written;
+    - the error is then one line, ``[PATH: ]N of M <inputs> failed (--strict)``, PATH being what was
+      written (a run directory or file) when there is one; build it with `PartialFailure.of`;
+    - exit code 2, as for any bad input. Without ``--strict`` the command exits 0 as long as one input
+      succeeded.
+
+    The former ``ReplayFailed`` (``sa infer``) and ``FitBetaFailed`` (``sa fit-beta``) are subclasses.
+    """
+
+    exit_code = 2
+
+    @classmethod
+    def of(cls, failed: int, total: int | None = None, what: str = "input(s)",
+           path: str | Path | None = None) -> PartialFailure:
+        """The error of `failed` of `total` inputs (called `what`, e.g. "recording(s)") failing."""
+        counted = f"{failed} of {total}" if total is not None else str(failed)
+        return cls(f"{counted} {what} failed (--strict)", path)
 
 
 class IncompleteRunError(SaError):

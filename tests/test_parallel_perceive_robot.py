@@ -169,12 +169,13 @@ def test_robot_replay_many_recordings_on_a_process_pool(recordings: list[Path], 
     pooled = _replay(capsys, recordings, tmp_path / "two", "--workers", "2")
     assert _no_timings(pooled) == _no_timings(here)
     assert _outputs(tmp_path / "two") == _outputs(tmp_path / "one")
-    # outputs exist: refused before anything runs (exit 2); --strict: the broken recording makes it exit 1
+    # outputs exist: refused before anything runs (exit 2); --strict: the broken recording makes it exit 2
+    # (PartialFailure) after the good ones are written
     code, doc, err = _sa(capsys, "robot", "replay", *recordings, "--out", tmp_path / "one" / "run")
     assert code == 2 and doc == {} and "exists" in err
     code, doc, err = _sa(capsys, "robot", "replay", *recordings, "--out", tmp_path / "one" / "run", "--force",
                          "--strict")
-    assert code == 1 and len(doc["records"]) == 2
+    assert code == 2 and len(doc["records"]) == 2 and "1 of 3 recording(s) failed (--strict)" in err
     # only bad recordings: one line, exit 2
     code, doc, err = _sa(capsys, "robot", "replay", recordings[1], "--out", tmp_path / "bad")
     assert code == 2 and doc == {} and str(recordings[1]) in err

@@ -123,6 +123,11 @@ SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override one config option, e.g. --set rbii.kappa=0.4 (repeatable)."),
 ]
+StrictOpt = Annotated[
+    bool,
+    typer.Option("--strict", help="Exit 2 if any input failed (after the others are written); without it bad "
+                                  "inputs are listed and skipped."),
+]
 if TYPE_CHECKING:
     from sa_cli.parallel import ExecutorConfig
 
@@ -146,6 +151,19 @@ def executor_option(kind: str, workers: int | None, scheduler: str | None) -> Ex
 
     ex = executor(kind, workers or 1, scheduler)
     return ex if ex.kind != "process" else None
+
+
+def check_strict(strict: bool, failures: Iterable[object], total: int | None = None, what: str = "input(s)",
+                 path: str | Path | None = None) -> None:
+    """Raise `PartialFailure` (exit 2) when `strict` and any of `failures` (listed before this is called).
+
+    `total` is the number of inputs, `what` what they are ("recording(s)"), `path` what was written.
+    """
+    from sa_cli.errors import PartialFailure
+
+    failed = len(list(failures))
+    if strict and failed:
+        raise PartialFailure.of(failed, total, what, path)
 
 
 def set_verbosity(quiet: bool = False, verbose: bool = False) -> None:

@@ -16,8 +16,10 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     SetOpt,
+    StrictOpt,
     VerboseOpt,
     WorkersOpt,
+    check_strict,
     clean,
     echo,
     executor_option,
@@ -62,7 +64,7 @@ def replay_cmd(
         str, typer.Option("--true-goal", help="recorded (default) or final: unlabelled steps get the goal "
                           "nearest the trial's end (foreign recordings).")
     ] = "recorded",
-    strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero if any recording fails.")] = False,
+    strict: StrictOpt = False,
     cache: Annotated[Path | None, typer.Option("--cache", help="Decode cache directory.")] = None,
     workers: WorkersOpt = 1,
     executor_kind: ExecutorOpt = "process",
@@ -113,10 +115,7 @@ def replay_cmd(
             )
         if all(s["n_trials_with_true_goal"] == 0 for s in result.summary.values()):
             info("no trial records its true goal: metrics are undefined (--true-goal final labels them by their end)")
-    if strict and result.failures:
-        from sa_cli.pipelines.replay import ReplayFailed
-
-        raise ReplayFailed(f"{len(result.failures)} recording(s)/trial(s) failed", result.run_dir)
+    check_strict(strict, result.failures, None, "recording(s)/trial(s)", result.run_dir)
 
 
 @app.command("confusion")
@@ -129,7 +128,7 @@ def confusion_cmd(
     ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
-    strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero if any recording fails.")] = False,
+    strict: StrictOpt = False,
     force: ForceOpt = False,
     json_: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -145,7 +144,6 @@ def confusion_cmd(
     """
     from sa_cli.config import build_config
     from sa_cli.pipelines.confusion import CalibrationConfig, confusion_tables
-    from sa_cli.pipelines.replay import ReplayFailed
 
     set_verbosity(quiet, verbose)
     cfg = build_config(CalibrationConfig, section="confusion", path=config, overrides=set_ or [])
@@ -163,8 +161,7 @@ def confusion_cmd(
         for name, table in result.tables.items():
             diag = ", ".join(f"{v:.2f}" for v in table.diagonal())
             echo(f"{clean(name, newlines=False)}: {result.prompts[name]} prompts; p(registered = prompted) {diag}")
-    if strict and result.failures:
-        raise ReplayFailed(f"{len(result.failures)} recording(s) failed", out)
+    check_strict(strict, result.failures, len(logs), "recording(s)", out)
 
 
 @app.command("compare")

@@ -14,8 +14,10 @@ from sa_cli.commands._common import (
     MapOpt,
     QuietOpt,
     SchedulerOpt,
+    StrictOpt,
     VerboseOpt,
     WorkersOpt,
+    check_strict,
     clean,
     console,
     echo,
@@ -59,7 +61,7 @@ def info_cmd(
     topic_map: MapOpt = "auto",
     cache: CacheOpt = None,
     no_cache: NoCacheOpt = False,
-    strict: Annotated[bool, typer.Option("--strict", help="Exit 2 if any recording cannot be read.")] = False,
+    strict: StrictOpt = False,
     json_: JsonOpt = False,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -92,7 +94,8 @@ def info_cmd(
             _print_info(r, verbose)
         for f in failures:
             warn(f"{f['path']}: {f['error']}")
-    if failures and (strict or not results):
+    check_strict(strict, failures, len(results) + len(failures), "recording(s)")
+    if failures and not results:
         raise typer.Exit(2)
 
 
@@ -217,7 +220,7 @@ def export_cmd(
     command_timeout: Annotated[
         float, typer.Option("--command-timeout", help="Commands older than this (s) count as zero.")
     ] = 0.5,
-    strict: Annotated[bool, typer.Option("--strict", help="Exit 2 if any recording fails.")] = False,
+    strict: StrictOpt = False,
     workers: WorkersOpt = 1,
     executor_kind: ExecutorOpt = "process",
     scheduler: SchedulerOpt = None,
@@ -271,5 +274,4 @@ def export_cmd(
         )
         if result.failures:
             warn(f"{len(result.failures)} recording(s) could not be read")
-    if result.failures and strict:
-        raise typer.Exit(2)
+    check_strict(strict, result.failures, result.recordings, "recording(s)", result.out)

@@ -16,8 +16,10 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     SetOpt,
+    StrictOpt,
     VerboseOpt,
     WorkersOpt,
+    check_strict,
     executor_option,
     info,
     print_json,
@@ -27,7 +29,7 @@ from sa_cli.commands._common import (
     set_verbosity,
     warn,
 )
-from sa_cli.errors import CheckFailed, ConfigError, LogFormatError
+from sa_cli.errors import ConfigError, LogFormatError
 
 app = typer.Typer(
     no_args_is_help=True,
@@ -56,7 +58,7 @@ def replay_cmd(
     config: ConfigOpt = None,
     set_: SetOpt = None,
     force: ForceOpt = False,
-    strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero when any recording fails.")] = False,
+    strict: StrictOpt = False,
     workers: WorkersOpt = 1,
     executor_kind: ExecutorOpt = "process",
     scheduler: SchedulerOpt = None,
@@ -120,8 +122,7 @@ def replay_cmd(
         where = f"{out_dir}/steps.csv and summary.json" if len(logs) == 1 else \
             f"steps.csv and summary.json of {len(summaries)} recordings under {out_dir}/"
         info(f"wrote {where}")
-    if failures and strict:
-        raise CheckFailed(f"{len(failures)} of {len(logs)} recordings failed")
+    check_strict(strict, failures, len(logs), "recording(s)")
 
 
 def _parse_offset(text: str | None) -> tuple[float, float, float] | None:
@@ -187,7 +188,7 @@ def counterfactual_cmd(
     topic_map: MapOpt = "auto",
     stage: Annotated[str | None, typer.Option("--stage", help="Only trials of this stage (e.g. teleop).")] = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory.")] = None,
-    strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero if any recording fails.")] = False,
+    strict: StrictOpt = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     force: ForceOpt = False,
@@ -208,7 +209,7 @@ def counterfactual_cmd(
     set_verbosity(quiet, verbose)
     cfg = build_config(CounterfactualConfig, section="counterfactual", path=config, overrides=list(set_ or []))
     summary = run_counterfactual_logs(logs, method=method, betas_path=betas, topic_map=topic_map, stage=stage,
-                                      cfg=cfg, out_dir=out, force=force, strict=strict)
+                                      cfg=cfg, out_dir=out, force=force)
     for w in summary["warnings"]:
         warn(w)
     for path, msg in summary["failures"]:
@@ -223,5 +224,4 @@ def counterfactual_cmd(
              f"{_fmt(summary['median_counterfactual_completion_s'], '.1f')} s, path change "
              f"{_fmt(summary['median_path_change_m'], '.3f')} m, mode-switch change "
              f"{_fmt(summary['median_mode_switch_change'], '.0f')}")
-    if strict and summary["failures"]:
-        raise typer.Exit(2)
+    check_strict(strict, summary["failures"], None, "recording(s)", out)

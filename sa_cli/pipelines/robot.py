@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from sa_cli.errors import ConfigError, SaError, SchemaError, SimulationError
+from sa_cli.errors import ConfigError, PartialFailure, SaError, SchemaError, SimulationError
 from sa_cli.outputs import check_writable, run_directory, to_jsonable, write_json, write_manifest, write_table
 from sa_cli.replay.trial import Trial
 from sa_cli.safe_names import safe_component
@@ -680,13 +680,13 @@ def run_counterfactual_logs(
         cfg: `CounterfactualConfig` (its `method` is replaced by `method`).
         out_dir: where to write counterfactual.csv, summary.json, manifest.json.
         force: overwrite outputs.
-        strict: fail when any recording could not be read.
+        strict: raise `PartialFailure` (after writing) when any recording could not be read.
 
     Returns:
         The summary, with `failures` (path, message) and per-trial rows under `trials`.
 
     Raises:
-        SimulationError: no usable trial; SaError: with `strict`, the first failure.
+        SimulationError: no usable trial. PartialFailure: `strict` and some recordings failed.
     """
     from dataclasses import replace
 
@@ -701,8 +701,6 @@ def run_counterfactual_logs(
         check_writable(out, force)  # refuse before reading; run_directory checks again before publishing
     files = expand_paths(list(paths))
     trials, failures = load_many(files, topic_map=topic_map)
-    if strict and failures:
-        raise SaError(failures[0][1], failures[0][0])
     if stage is not None:
         trials = [t for t in trials if t.info.stage == stage]
     usable = [t for t in trials if t.n_steps >= 2 and (t.true_goal >= 0).any() and t.n_goals > 0]
@@ -725,4 +723,6 @@ def run_counterfactual_logs(
             write_json(tmp / "summary.json", summary, force=True)
             write_manifest(tmp, files, {"counterfactual": to_jsonable(cfg), "topic_map": topic_map, "stage": stage})
     summary["trials"] = rows
+    if strict and failures:
+        raise PartialFailure.of(len(failures), len(files), "recording(s)", out)
     return summary
