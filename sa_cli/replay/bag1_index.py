@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sa_cli.data import ByteArray, IntArray
 from sa_cli.replay.mcap_io import RawTopic
 
 _U32 = struct.Struct("<I")
@@ -62,21 +63,21 @@ def _record(buf: bytes, pos: int) -> tuple[dict[str, tuple[int, int]], int, int,
     return fields, dpos + 4, dl, dpos + 4 + dl
 
 
-def _value(buf: bytes, fields: dict[str, tuple[int, int]], name: str) -> bytes:
+def _value(buf: bytes | memoryview, fields: dict[str, tuple[int, int]], name: str) -> bytes:
     if name not in fields:
         raise NotIndexed(f"header field {name!r} missing")
     off, size = fields[name]
     return bytes(buf[off : off + size])
 
 
-def _u(buf: bytes, fields: dict[str, tuple[int, int]], name: str, size: int = 4) -> int:
+def _u(buf: bytes | memoryview, fields: dict[str, tuple[int, int]], name: str, size: int = 4) -> int:
     v = _value(buf, fields, name)
     if len(v) != size:
         raise NotIndexed(f"header field {name!r} of {len(v)} bytes")
     return int.from_bytes(v, "little")
 
 
-def _op(buf: bytes, fields: dict[str, tuple[int, int]]) -> int:
+def _op(buf: bytes | memoryview, fields: dict[str, tuple[int, int]]) -> int:
     return _u(buf, fields, "op", 1)
 
 
@@ -99,11 +100,14 @@ def _decompress(compression: str, data: bytes | memoryview) -> bytes | memoryvie
     if compression == "lz4":
         from lz4.frame import decompress
 
-        return decompress(data)
+        out: bytes = decompress(data)  # lz4 ships no type hints
+        return out
     raise NotIndexed(f"compression {compression!r}")
 
 
-def _locate(chunk: np.ndarray, offs: np.ndarray, conn: int, times: np.ndarray, raw: bytes) -> tuple[np.ndarray, ...]:
+def _locate(
+    chunk: ByteArray, offs: IntArray, conn: int, times: IntArray, raw: bytes | memoryview
+) -> tuple[IntArray, IntArray]:
     """(payload start, payload length) in `chunk` of the message-data records at `offs`, checked against the index."""
     n = chunk.shape[0]
     if offs.size and int(offs.max()) + 4 > n:
@@ -192,7 +196,7 @@ def read_rosbag1_indexed(path: str | Path, topics: set[str] | None = None) -> li
         raise NotIndexed("chunk info of an unknown connection")  # rosbags' path reports it
     wanted = {cid for cid, (t, _, _) in conns.items() if topics is None or t in topics}
     # per connection: lists of (time, chunk position, offset in the chunk, payload start in `blobs`, length)
-    parts: dict[int, list[tuple[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray]]] = {cid: [] for cid in conns}
+    parts: dict[int, list[tuple[IntArray, int, IntArray, IntArray, IntArray]]] = {cid: [] for cid in conns}
     blobs: list[bytes | memoryview] = []  # the uncompressed chunks, end to end: the topics' buffer
     base = 0
     for cpos in chunk_pos:
@@ -201,6 +205,7 @@ def read_rosbag1_indexed(path: str | Path, topics: set[str] | None = None) -> li
             raise NotIndexed("expected a chunk record")
         size = _u(raw, fields, "size")
         compression = _value(raw, fields, "compression").decode()
+        cbytes: bytes | memoryview
         if compression in ("bz2", "lz4"):  # bounded by the declared size and SA_MAX_CHUNK_BYTES
             from sa_cli.replay.mcap_io import bounded_decompress
 

@@ -14,12 +14,14 @@ import dataclasses
 import struct
 import warnings
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
+from sa_cli.data import ByteArray, IntArray
 from sa_cli.errors import ConfigError, LogFormatError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -48,10 +50,10 @@ class RawTopic:
     encoding: str  # message encoding: cdr, ros1, json, ...
     schema_encoding: str  # ros2msg, ros2idl, ros1msg, jsonschema, "" (schemaless)
     schema: str
-    log_ns: np.ndarray
+    log_ns: IntArray
     data: bytes
-    starts: np.ndarray
-    lengths: np.ndarray
+    starts: IntArray
+    lengths: IntArray
     declared: int | None = None  # message count the container declares (statistics / metadata)
     metadata: dict[str, str] = field(default_factory=dict)
 
@@ -96,9 +98,9 @@ class OutTopic:
     topic: str
     msgtype: str
     schema: str  # ros2msg definition text
-    log_ns: np.ndarray
+    log_ns: IntArray
     data: bytes
-    starts: np.ndarray  # (N + 1,) offsets into data
+    starts: IntArray  # (N + 1,) offsets into data
     schema_encoding: str = "ros2msg"
     encoding: str = "cdr"
     metadata: dict[str, str] = field(default_factory=dict)
@@ -121,6 +123,10 @@ def _map_ss(d: dict[str, str]) -> bytes:
     return struct.pack("<I", len(body)) + body
 
 
+def _uncompressed(b: bytes) -> bytes:
+    return b
+
+
 def write_mcap(path: str | Path, topics: Sequence[OutTopic], compression: str = "zstd", profile: str = "ros2") -> None:
     """Write an MCAP file (ROS 2 profile) holding `topics`.
 
@@ -130,6 +136,7 @@ def write_mcap(path: str | Path, topics: Sequence[OutTopic], compression: str = 
         compression: ``zstd``, ``lz4`` or ``""`` (none).
         profile: MCAP profile string.
     """
+    compress: Callable[[bytes], bytes]
     if compression == "zstd":
         import zstandard
 
@@ -140,9 +147,7 @@ def write_mcap(path: str | Path, topics: Sequence[OutTopic], compression: str = 
         compress = lz4.frame.compress
     else:
         compression = ""
-
-        def compress(b: bytes) -> bytes:
-            return b
+        compress = _uncompressed
 
     schemas: dict[tuple[str, str, str], int] = {}
     head = bytearray(MAGIC)
@@ -260,8 +265,13 @@ def write_mcap(path: str | Path, topics: Sequence[OutTopic], compression: str = 
 
 
 def _chunk_records(
-    log: np.ndarray, chan: np.ndarray, seq: np.ndarray, src: np.ndarray, lens: np.ndarray, blob: np.ndarray
-) -> tuple[bytes, np.ndarray]:
+    log: IntArray,
+    chan: NDArray[np.uint16],
+    seq: NDArray[np.uint32],
+    src: IntArray,
+    lens: IntArray,
+    blob: ByteArray,
+) -> tuple[bytes, IntArray]:
     n = log.shape[0]
     rec_len = lens + 31
     pos = np.zeros(n, np.int64)
@@ -316,7 +326,7 @@ def max_chunk_bytes() -> int:
     return value
 
 
-def bounded_decompress(compression: str, data: bytes, size: int, path: str | Path, where: str) -> bytes:
+def bounded_decompress(compression: str, data: bytes | memoryview, size: int, path: str | Path, where: str) -> bytes:
     """Decompress one chunk that declares `size` decompressed bytes, never producing more than that.
 
     The output is bounded by the declared size (streaming decompressors asked for at most ``size + 1``
@@ -386,16 +396,19 @@ class _Buf:
         return v
 
     def u16(self) -> int:
+        v: int
         (v,) = struct.unpack_from("<H", self.d, self.p)
         self.p += 2
         return v
 
     def u32(self) -> int:
+        v: int
         (v,) = struct.unpack_from("<I", self.d, self.p)
         self.p += 4
         return v
 
     def u64(self) -> int:
+        v: int
         (v,) = struct.unpack_from("<Q", self.d, self.p)
         self.p += 8
         return v
@@ -510,7 +523,8 @@ def _read_fast(raw: bytes, path: Path, want: set[str] | None) -> list[RawTopic]:
     if not channels or not chunk_idx:
         raise _NoFastPath
     # Gather message positions per channel from the message indexes.
-    per: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {c: [] for c in channels}
+    # per channel: (log times, payload starts in `records`, payload lengths, the chunk's records)
+    per: dict[int, list[tuple[IntArray, IntArray, IntArray, bytes]]] = {c: [] for c in channels}
     want_ids = None if want is None else {c for c, ch in channels.items() if ch.topic in want}
     for cstart, _clen, mio, _milen, comp, _csize, _usize in chunk_idx:
         if want_ids is not None and mio and not (set(mio) & want_ids):
@@ -562,7 +576,7 @@ def _read_fast(raw: bytes, path: Path, want: set[str] | None) -> list[RawTopic]:
             plen = head["len"].astype(np.int64) - 22
             if np.any(plen < 0) or np.any(off + 31 + plen > len(records)):
                 raise _NoFastPath
-            per[cid].append((head["log"].astype(np.int64), off + 31, plen, records))  # type: ignore[arg-type]
+            per[cid].append((head["log"].astype(np.int64), off + 31, plen, records))
     out = []
     for cid, ch in sorted(channels.items()):
         if want is not None and ch.topic not in want:
@@ -572,7 +586,7 @@ def _read_fast(raw: bytes, path: Path, want: set[str] | None) -> list[RawTopic]:
         logs = [p[0] for p in parts]
         datas, starts, lens = [], [], []
         base = 0
-        for _log, pos, plen, records in parts:  # type: ignore[misc]
+        for _log, pos, plen, records in parts:
             datas.append(records)
             starts.append(pos + base)
             lens.append(plen)

@@ -8,12 +8,17 @@ full self-describing definition text embedded in recordings (MCAP `ros2msg` sche
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from sa_cli.resources import schema_dir
+
+if TYPE_CHECKING:
+    from rosbags.interfaces.typing import Constdefs, Fielddefs, FieldDesc
+    from rosbags.typesys.store import Msg, Msgarg, Typestore
 
 SA_PACKAGE = "sa_msgs"
 
@@ -54,7 +59,7 @@ def normalize_type(name: str) -> str:
 
 
 @functools.cache
-def typestore(ros_version: int = 2) -> Any:
+def typestore(ros_version: int = 2) -> Typestore:
     """A rosbags typestore (ROS 2 Humble or ROS 1 Noetic) with the `sa_msgs` types registered.
 
     Args:
@@ -66,7 +71,7 @@ def typestore(ros_version: int = 2) -> Any:
     return fresh_typestore(ros_version)
 
 
-def fresh_typestore(ros_version: int = 2) -> Any:
+def fresh_typestore(ros_version: int = 2) -> Typestore:
     """A new typestore with `sa_msgs` registered (for registering types embedded in one file)."""
     store = get_typestore(Stores.ROS1_NOETIC if ros_version == 1 else Stores.ROS2_HUMBLE)
     store.register(dict(_sa_types()))
@@ -74,16 +79,16 @@ def fresh_typestore(ros_version: int = 2) -> Any:
 
 
 @functools.cache
-def _sa_types() -> tuple[tuple[str, Any], ...]:
+def _sa_types() -> tuple[tuple[str, tuple[Constdefs, Fielddefs]], ...]:
     """The parsed `sa_msgs` definitions (parsed once per process; a fresh store registers them in ~1 ms)."""
-    types: dict[str, Any] = {}
+    types: dict[str, tuple[Constdefs, Fielddefs]] = {}
     for name, text in sa_msg_texts().items():
         types.update(get_types_from_msg(text, name))
     return tuple(types.items())
 
 
 @functools.lru_cache(maxsize=256)
-def _parse_definition(name: str, text: str, fmt: str) -> tuple[tuple[str, Any], ...]:
+def _parse_definition(name: str, text: str, fmt: str) -> tuple[tuple[str, tuple[Constdefs, Fielddefs]], ...]:
     """The types a definition text declares (cached: recordings of a study embed the same texts)."""
     from rosbags.typesys import get_types_from_idl
 
@@ -108,7 +113,7 @@ def md5sum(name: str) -> str:
     return typestore(1).generate_msgdef(name, ros_version=1)[1]
 
 
-def register_embedded(store: Any, name: str, text: str, fmt: str = "msg") -> None:
+def register_embedded(store: Typestore, name: str, text: str, fmt: str = "msg") -> None:
     """Register a type (and the ``MSG:`` sections it embeds) from a definition text found in a file.
 
     Types already known to the store are kept (the embedded definition must agree for decoding to work).
@@ -126,37 +131,37 @@ def register_embedded(store: Any, name: str, text: str, fmt: str = "msg") -> Non
     store.register({k: v for k, v in types if k not in store.fielddefs})
 
 
-def convert_obj(obj: Any, store: Any, mt: str) -> Any:
+def convert_obj(obj: object, store: Typestore, mt: str) -> Msg:
     """Rebuild a message object with the classes of `store` (ROS1 <-> ROS2: `Header.seq` added or dropped).
 
     Fields the target type lacks are dropped; fields the source lacks get zero / empty defaults.
     """
     cls = store.types[mt]
     _, fields_ = store.fielddefs[mt]
-    kw = {}
+    kw: dict[str, Msgarg] = {}
     for name, desc in fields_:
         kw[name] = _convert_value(getattr(obj, name, None), store, desc)
     return cls(**kw)
 
 
-def _convert_value(value: Any, store: Any, desc: Any) -> Any:
-    node = int(desc[0])
-    if node == 2:
+def _convert_value(value: Msgarg | None, store: Typestore, desc: FieldDesc) -> Msgarg:
+    if desc[0] == Nodetype.NAME:
         if value is None:
             return _default_obj(store, desc[1])
         return convert_obj(value, store, desc[1])
-    if node == 1:
+    if desc[0] == Nodetype.BASE:
         if value is not None:
             return value
         return "" if desc[1][0] in ("string", "wstring") else (False if desc[1][0] == "bool" else 0)
     sub = desc[1][0]
-    if int(sub[0]) == 2:
-        return [convert_obj(v, store, sub[1]) for v in (value or [])]
+    if sub[0] == Nodetype.NAME:
+        # rosbags holds an array or sequence of messages as a list of message objects
+        return [convert_obj(v, store, sub[1]) for v in cast("list[Msg]", value or [])]
     if value is None:
-        return [] if sub[1][0] in ("string", "wstring") else np.zeros(desc[1][1] if node == 3 else 0)
+        return [] if sub[1][0] in ("string", "wstring") else np.zeros(desc[1][1] if desc[0] == Nodetype.ARRAY else 0)
     return value
 
 
-def _default_obj(store: Any, mt: str) -> Any:
+def _default_obj(store: Typestore, mt: str) -> Msg:
     _, fields_ = store.fielddefs[mt]
     return store.types[mt](**{name: _convert_value(None, store, desc) for name, desc in fields_})

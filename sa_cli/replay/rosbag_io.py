@@ -12,18 +12,81 @@ import sqlite3
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Protocol, TypedDict, cast
 
 import numpy as np
 
+from sa_cli.data import IntArray
 from sa_cli.errors import LogFormatError, SaError
 from sa_cli.outputs import check_writable
 from sa_cli.replay.mcap_io import RawTopic
 from sa_cli.replay.msgs import md5sum, msgdef, normalize_type, typestore
 from sa_cli.safe_names import confined
 
+if TYPE_CHECKING:
+    from rosbags.rosbag1 import Reader
 
-def _raw_topics(items: dict[str, list[tuple[int, bytes]]], meta: dict[str, dict[str, Any]]) -> list[RawTopic]:
+
+class _TopicMeta(TypedDict):
+    """What a raw topic is built with besides its messages."""
+
+    msgtype: str
+    encoding: str
+    schema_encoding: str
+    schema: str
+    declared: int | None
+
+
+class _SerializedTopic(Protocol):
+    """A topic to write (`writer.TopicColumns`): its name, type and the log time of each message."""
+
+    @property
+    def topic(self) -> str: ...
+
+    @property
+    def msgtype(self) -> str: ...
+
+    @property
+    def log_ns(self) -> IntArray: ...
+
+
+# metadata.yaml as rosbag2 writes it (the parts read here); a file of another shape fails where it is read
+# and is reported as unreadable metadata.
+class _YamlTopicMetadata(TypedDict, total=False):
+    name: str
+    type: str
+    serialization_format: str
+    offered_qos_profiles: str
+
+
+class _YamlTopicCount(TypedDict, total=False):
+    topic_metadata: _YamlTopicMetadata
+    message_count: int
+
+
+class _YamlBagInfo(TypedDict, total=False):
+    storage_identifier: str
+    relative_file_paths: list[str]
+    topics_with_message_count: list[_YamlTopicCount]
+    compression_format: str
+
+
+class _YamlMetadata(TypedDict):
+    rosbag2_bagfile_information: _YamlBagInfo
+
+
+class _Ros2Meta(TypedDict):
+    """The parts of a bag directory's metadata.yaml we use (`_ros2_metadata`)."""
+
+    storage: str
+    topics: dict[str, tuple[str, str, int]]  # name -> (type, serialization format, message count)
+    files: list[str]
+    qos: dict[str, str]
+    types: dict[str, str]  # name -> the type as written
+    compression: str
+
+
+def _raw_topics(items: dict[str, list[tuple[int, bytes]]], meta: dict[str, _TopicMeta]) -> list[RawTopic]:
     out = []
     for topic, msgs in items.items():
         m = meta[topic]
@@ -50,7 +113,7 @@ def read_rosbag1(path: str | Path, topics: set[str] | None = None) -> tuple[list
         if not fh.read(13).startswith(b"#ROSBAG V2.0"):
             raise LogFormatError("not a ROS1 bag (missing '#ROSBAG V2.0' header)", path)
     items: dict[str, list[tuple[int, bytes]]] = {}
-    meta: dict[str, dict[str, Any]] = {}
+    meta: dict[str, _TopicMeta] = {}
     problems: list[str] = []
     try:
         with Reader(path) as reader:
@@ -86,7 +149,8 @@ def read_rosbag1(path: str | Path, topics: set[str] | None = None) -> tuple[list
                         f"{c.topic}: the message index lists {indexed} message(s), the chunk info {declared} "
                         "(damaged index)"
                     )
-                meta[c.topic]["declared"] += max(indexed, declared)
+                m = meta[c.topic]
+                m["declared"] = (m["declared"] or 0) + max(indexed, declared)
             for conn, ts, data in reader.messages(connections=conns):
                 items[conn.topic].append((ts, bytes(data)))
     except SaError:
@@ -108,13 +172,15 @@ def _colon(exc: BaseException) -> str:
     return f": {text.splitlines()[0]}" if text else ""
 
 
-def _bound_chunks(reader: Any, path: Path) -> None:
+def _bound_chunks(reader: Reader, path: Path) -> None:
     """Make every chunk of an open rosbags ROS1 reader decompress bounded by the size its header declares."""
     from rosbags.rosbag1.reader import Header, RecordType
 
     from sa_cli.replay.mcap_io import bounded_decompress
 
     file_size = path.stat().st_size
+    bio = reader.bio
+    assert bio is not None, "called on an open reader"
     for ci in reader.chunk_infos:
         chunk = reader.chunks.get(ci.pos)
         if chunk is None:
@@ -125,8 +191,8 @@ def _bound_chunks(reader: Any, path: Path) -> None:
                 "(truncated or corrupt)",
                 path,
             )
-        reader.bio.seek(ci.pos)
-        header = Header.read(reader.bio, RecordType.CHUNK)
+        bio.seek(ci.pos)
+        header = Header.read(bio, RecordType.CHUNK)
         size, compression = header.get_uint32("size"), header.get_string("compression")
         where = f"chunk at byte {ci.pos}"
 
@@ -136,16 +202,18 @@ def _bound_chunks(reader: Any, path: Path) -> None:
         reader.chunks[ci.pos] = chunk._replace(decompressor=decompress)
 
 
-def _ros2_metadata(path: Path) -> dict[str, Any]:
+def _ros2_metadata(path: Path) -> _Ros2Meta:
     """The parts of a bag directory's metadata.yaml we use: storage, files, per-topic type/format/count.
 
     Raises:
         LogFormatError: unreadable or incomplete metadata.yaml.
     """
     try:
-        doc = load_yaml_plain((path / "metadata.yaml").read_bytes(), path / "metadata.yaml")
+        doc = cast("_YamlMetadata", load_yaml_plain((path / "metadata.yaml").read_bytes(), path / "metadata.yaml"))
         info = doc["rosbag2_bagfile_information"]
-        topics, qos, types = {}, {}, {}
+        topics: dict[str, tuple[str, str, int]] = {}
+        qos: dict[str, str] = {}
+        types: dict[str, str] = {}
         for t in info.get("topics_with_message_count", []) or []:
             tm = t["topic_metadata"]
             topics[tm["name"]] = (
@@ -173,7 +241,7 @@ def _ros2_metadata(path: Path) -> dict[str, Any]:
 MAX_YAML_BYTES = 16 << 20  # a metadata.yaml is a few KB; refuse anything this large before parsing
 
 
-def load_yaml_plain(text: str | bytes, where: str | Path) -> Any:
+def load_yaml_plain(text: str | bytes, where: str | Path) -> object:
     """Parse YAML that may not use anchors/aliases (no "billion laughs" expansion), size-capped.
 
     Raises:
@@ -194,7 +262,8 @@ def load_yaml_plain(text: str | bytes, where: str | Path) -> Any:
     try:
         if any(isinstance(ev, AliasEvent) for ev in YAML(typ="safe").parse(text)):
             raise LogFormatError("YAML aliases (*name) are not allowed in bag metadata (refused unexpanded)", where)
-        return YAML(typ="safe").load(text)
+        doc: object = YAML(typ="safe").load(text)
+        return doc
     except LogFormatError:
         raise
     except Exception as exc:
@@ -268,7 +337,7 @@ def _read_rosbag2(path: str | Path, topics: set[str] | None = None) -> tuple[lis
             out.append(rt)
     else:
         items: dict[str, list[tuple[int, bytes]]] = {}
-        tmeta: dict[str, dict[str, Any]] = {}
+        tmeta: dict[str, _TopicMeta] = {}
         for f in files:
             try:
                 con = sqlite3.connect(f"file:{f}?immutable=1", uri=True)
@@ -367,9 +436,9 @@ def _concat(parts: list[RawTopic]) -> RawTopic:
 # -------------------------------------------------------------------------------------------- writing
 
 
-def _messages(topics: Sequence[tuple[Any, bytes, np.ndarray]]) -> list[tuple[int, int, bytes]]:
+def _messages(topics: Sequence[tuple[_SerializedTopic, bytes, IntArray]]) -> list[tuple[int, int, bytes]]:
     """(log_ns, topic index, payload) of every message, in time order."""
-    out = []
+    out: list[tuple[int, int, bytes]] = []
     for k, (tc, buf, starts) in enumerate(topics):
         for i, ns in enumerate(tc.log_ns.tolist()):
             out.append((ns, k, buf[starts[i] : starts[i + 1]]))
@@ -377,7 +446,9 @@ def _messages(topics: Sequence[tuple[Any, bytes, np.ndarray]]) -> list[tuple[int
     return out
 
 
-def write_rosbag1(path: str | Path, topics: Sequence[tuple[Any, bytes, np.ndarray]], force: bool = False) -> None:
+def write_rosbag1(
+    path: str | Path, topics: Sequence[tuple[_SerializedTopic, bytes, IntArray]], force: bool = False
+) -> None:
     """Write serialized ROS1 topics (from `writer.merge_topics(..., ros_version=1)`) as a `.bag`."""
     from rosbags.rosbag1 import Writer
 
@@ -407,7 +478,10 @@ def write_rosbag1(path: str | Path, topics: Sequence[tuple[Any, bytes, np.ndarra
 
 
 def write_rosbag2(
-    path: str | Path, topics: Sequence[tuple[Any, bytes, np.ndarray]], storage: str = "mcap", force: bool = False
+    path: str | Path,
+    topics: Sequence[tuple[_SerializedTopic, bytes, IntArray]],
+    storage: str = "mcap",
+    force: bool = False,
 ) -> None:
     """Write serialized CDR topics as a ROS2 bag directory (storage ``mcap`` or ``sqlite3``)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
