@@ -288,14 +288,15 @@ class Cloud:
         scale_applied: factor applied to the source coordinates (0.001 when millimetres were detected).
         source: where the cloud came from (path, path#topic[index]), for messages.
         frame_id: frame of the coordinates ("" when unknown).
-        meta: arrays of the source that are not per-point (e.g. an NPZ's ``world_from_camera``).
+        meta: arrays of the source that are not per-point (e.g. an NPZ's ``world_from_camera``), and numpy
+            scalars (a PointCloud2 message's ``stamp_ns``).
     """
 
-    xyz: np.ndarray
-    rgb: np.ndarray | None = None
-    label: np.ndarray | None = None
-    fields: dict[str, np.ndarray] = field(default_factory=dict)
-    original_index: np.ndarray | None = None
+    xyz: FloatArray
+    rgb: ByteArray | None = None
+    label: IntArray | None = None
+    fields: dict[str, GenericArray] = field(default_factory=dict)
+    original_index: IntArray | None = None
     shape: tuple[int, int] | None = None
     n_source: int = 0
     nan_dropped: int = 0
@@ -303,7 +304,7 @@ class Cloud:
     scale_applied: float = 1.0
     source: str = ""
     frame_id: str = ""
-    meta: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict[str, GenericArray | np.generic[object]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.xyz.shape[0])
@@ -313,7 +314,7 @@ class Cloud:
         """True when the source was an organized (height > 1) cloud."""
         return self.shape is not None and self.shape[0] > 1
 
-    def grid(self, values: np.ndarray, fill: float = np.nan) -> np.ndarray:
+    def grid(self, values: ArrayLike, fill: float = np.nan) -> GenericArray:
         """Scatter per-point `values` back onto the organized (height, width) grid.
 
         Args:
@@ -328,12 +329,13 @@ class Cloud:
         """
         if self.shape is None or self.original_index is None:
             raise ValueError("cloud is not organized")
-        values = np.asarray(values)
-        out = np.full((self.shape[0] * self.shape[1], *values.shape[1:]), fill, dtype=np.result_type(values, fill))
-        out[self.original_index] = values
-        return out.reshape(*self.shape, *values.shape[1:])
+        vals: GenericArray = np.asarray(values)
+        out = np.full((self.shape[0] * self.shape[1], *vals.shape[1:]), fill, dtype=np.result_type(vals, fill))
+        out[self.original_index] = vals
+        grid: GenericArray = out.reshape(*self.shape, *vals.shape[1:])
+        return grid
 
-    def subset(self, indices: np.ndarray) -> Cloud:
+    def subset(self, indices: ArrayLike) -> Cloud:
         """A new Cloud holding only `indices` (bookkeeping fields follow)."""
         idx = np.asarray(indices, dtype=np.int64)
         return Cloud(

@@ -10,13 +10,18 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Protocol, TypedDict, cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from sa_cli.data import Cloud, make_cloud, unpack_rgb
+from sa_cli.data import ByteArray, Cloud, FloatArray, GenericArray, IntArray, make_cloud, unpack_rgb
 from sa_cli.errors import CloudError
+
+if TYPE_CHECKING:
+    from sa_cli.replay.tf import TransformBuffer
 
 #: sensor_msgs/PointField datatypes → numpy types.
 POINTFIELD_TYPES: dict[int, str] = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -25,7 +30,62 @@ CLOUD_SUFFIXES = (".pcd", ".ply", ".npz")
 RECORDING_SUFFIXES = (".mcap", ".bag", ".db3")
 
 
-def parse_cloud_spec(spec: str) -> tuple[str, dict[str, Any]]:
+class CloudSpec(TypedDict, total=False):
+    """The reader options of a ``path#topic@index`` cloud spec (`parse_cloud_spec`), for `read_cloud`."""
+
+    topic: str
+    index: int
+
+
+class PointFieldMsg(Protocol):
+    """A `sensor_msgs/PointField` message object (rosbags-style; `count` may be absent)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def offset(self) -> int: ...
+
+    @property
+    def datatype(self) -> int: ...
+
+
+class PointCloud2Msg(Protocol):
+    """A `sensor_msgs/PointCloud2` message object (rosbags-style; `header` may be absent)."""
+
+    @property
+    def height(self) -> int: ...
+
+    @property
+    def width(self) -> int: ...
+
+    @property
+    def fields(self) -> Sequence[PointFieldMsg]: ...
+
+    @property
+    def is_bigendian(self) -> bool: ...
+
+    @property
+    def point_step(self) -> int: ...
+
+    @property
+    def row_step(self) -> int: ...
+
+    @property
+    def data(self) -> bytes | ByteArray: ...
+
+
+class _MessageItem(Protocol):
+    """What `sa_cli.replay.read_messages` yields (`reader.Message`)."""
+
+    @property
+    def topic(self) -> str: ...
+
+    @property
+    def msg(self) -> object: ...
+
+
+def parse_cloud_spec(spec: str) -> tuple[str, CloudSpec]:
     """Split ``path`` or ``path#topic@index`` into a path and reader options (used by the CLI).
 
     Args:
@@ -38,7 +98,7 @@ def parse_cloud_spec(spec: str) -> tuple[str, dict[str, Any]]:
         return spec, {}
     path, rest = spec.split("#", 1)
     topic, _, index = rest.partition("@")
-    opts: dict[str, Any] = {"topic": topic or "/sa/cloud"}
+    opts: CloudSpec = {"topic": topic or "/sa/cloud"}
     if index:
         opts["index"] = int(index)
     return path, opts
@@ -90,15 +150,15 @@ def read_cloud(
     return cloud
 
 
-def _from_structured(arr: np.ndarray, shape: tuple[int, int] | None, units: str, source: str) -> Cloud:
+def _from_structured(arr: NDArray[np.void], shape: tuple[int, int] | None, units: str, source: str) -> Cloud:
     names = arr.dtype.names or ()
     missing = [c for c in "xyz" if c not in names]
     if missing:
         raise CloudError(f"no {'/'.join(missing)} field (fields: {', '.join(names)})", source)
     xyz = np.stack([np.asarray(arr[c], dtype=np.float64) for c in "xyz"], axis=1)
-    rgb = None
-    extra: dict[str, np.ndarray] = {}
-    label = None
+    rgb: ByteArray | None = None
+    extra: dict[str, GenericArray] = {}
+    label: IntArray | None = None
     for name in names:
         if name in ("x", "y", "z") or name.startswith("_"):
             continue
@@ -139,7 +199,7 @@ class PcdHeader:
     body_start: int  # byte offset of the data
 
     @property
-    def dtype(self) -> np.dtype:
+    def dtype(self) -> np.dtype[np.void]:
         """The packed little-endian point record (sub-arrays for COUNT > 1; padding fields renamed)."""
         names: list[str] = []
         for k, name in enumerate(self.fields):
@@ -217,7 +277,7 @@ def parse_pcd_header(raw: bytes, path: str | Path) -> PcdHeader:
     return PcdHeader(fields, sizes, types, counts, width, height, points[0], data, pos)
 
 
-def _pcd_body(raw: bytes, h: PcdHeader, path: str | Path) -> np.ndarray:
+def _pcd_body(raw: bytes, h: PcdHeader, path: str | Path) -> NDArray[np.void]:
     """The points of a PCD body as a structured array, checked against the header's POINTS."""
     dtype = h.dtype
     step = dtype.itemsize
@@ -288,7 +348,7 @@ def _pcd_body(raw: bytes, h: PcdHeader, path: str | Path) -> np.ndarray:
     return out
 
 
-def _check_float64(arr: np.ndarray, h: PcdHeader, path: str | Path) -> None:
+def _check_float64(arr: NDArray[np.void], h: PcdHeader, path: str | Path) -> None:
     """Refuse SIZE 8 float fields whose values look like float32 data read as float64."""
     for name, t, n in zip(arr.dtype.names or (), h.types, h.sizes, strict=True):
         if t != "F" or n != 8 or name not in ("x", "y", "z") or h.data == "ascii":
@@ -332,11 +392,11 @@ def read_pcd(path: str | Path, *, units: str = "auto") -> Cloud:
     return _from_structured(arr, shape, units, str(p))
 
 
-def _split_counts(arr: np.ndarray) -> np.ndarray:
+def _split_counts(arr: NDArray[np.void]) -> NDArray[np.void]:
     """Flatten sub-array fields (PCD COUNT > 1) into name_0, name_1 ... columns."""
     if not any(arr.dtype[n].shape for n in arr.dtype.names or ()):
         return arr
-    out: dict[str, np.ndarray] = {}
+    out: dict[str, GenericArray] = {}
     for n in arr.dtype.names or ():
         col = arr[n]
         if col.ndim > 1:
@@ -345,8 +405,8 @@ def _split_counts(arr: np.ndarray) -> np.ndarray:
         else:
             out[n] = col
     res = np.empty(len(arr), dtype=[(k, v.dtype) for k, v in out.items()])
-    for k, v in out.items():
-        res[k] = v
+    for key, v in out.items():
+        res[key] = v
     return res
 
 
@@ -464,7 +524,8 @@ def read_npz(path: str | Path, *, units: str = "auto") -> Cloud:
             raise CloudError(f"NPZ has no 'xyz' array (arrays: {', '.join(data.files)})", p)
         xyz = data["xyz"]
         n = int(np.prod(xyz.shape[:-1]))
-        extra, meta = {}, {}
+        extra: dict[str, GenericArray] = {}
+        meta: dict[str, GenericArray | np.generic[object]] = {}
         for k in data.files:
             if k in ("xyz", "rgb", "label"):
                 continue
@@ -488,7 +549,7 @@ def read_npz(path: str | Path, *, units: str = "auto") -> Cloud:
         return dataclasses.replace(cloud, meta=meta)
 
 
-def pointcloud2_to_cloud(msg: Any, *, units: str = "auto", source: str = "") -> Cloud:
+def pointcloud2_to_cloud(msg: PointCloud2Msg, *, units: str = "auto", source: str = "") -> Cloud:
     """Decode a `sensor_msgs/PointCloud2` (rosbags-style message object) into a Cloud.
 
     Args:
@@ -503,7 +564,9 @@ def pointcloud2_to_cloud(msg: Any, *, units: str = "auto", source: str = "") -> 
     height, width = int(msg.height), int(msg.width)
     step, row_step = int(msg.point_step), int(msg.row_step)
     order = ">" if msg.is_bigendian else "<"
-    names, formats, offsets = [], [], []
+    names: list[str] = []
+    formats: list[str | tuple[str, tuple[int]]] = []
+    offsets: list[int] = []
     for f in msg.fields:
         if int(f.datatype) not in POINTFIELD_TYPES:
             raise CloudError(f"PointField {f.name!r} has unknown datatype {f.datatype}", source)
@@ -540,7 +603,7 @@ def is_recording(path: str | Path) -> bool:
 
 
 @functools.lru_cache(maxsize=4)
-def _recording_transforms(path: str, mtime_ns: int, size: int) -> Any:
+def _recording_transforms(path: str, mtime_ns: int, size: int) -> TransformBuffer:
     """The `TransformBuffer` of a recording, read once for all its clouds (keyed on the file's mtime and
     size, so an edited recording is read again)."""
     from sa_cli.replay.tf import TransformBuffer
@@ -548,7 +611,7 @@ def _recording_transforms(path: str, mtime_ns: int, size: int) -> Any:
     return TransformBuffer.from_recording(path)
 
 
-def cloud_pose_from_tf(path: str | Path, cloud: Cloud, ground_frame: str) -> np.ndarray:
+def cloud_pose_from_tf(path: str | Path, cloud: Cloud, ground_frame: str) -> FloatArray:
     """The cloud frame's pose in `ground_frame` at the cloud's header stamp, from the recording's `/tf`
     and `/tf_static` (`sa_cli.replay.tf.TransformBuffer`).
 
@@ -599,7 +662,7 @@ def read_cloud_message(
         CloudError: the topic is absent, the index out of range, or the reader is unavailable.
     """
     try:
-        from sa_cli.replay import read_messages  # type: ignore[attr-defined]
+        from sa_cli.replay import read_messages
     except ImportError:
         raise CloudError("reading clouds from recordings needs sa_cli.replay.read_messages", path) from None
     if index is not None and time is not None:
@@ -607,7 +670,8 @@ def read_cloud_message(
     if time is not None and not np.isfinite(time):
         raise CloudError(f"--time must be a finite number of seconds, got {time}", path)
     want = 0 if index is None and time is None else index
-    best: tuple[float, Any, int] | None = None
+    target = 0.0 if time is None else float(time)  # the time looked for when `want` is None
+    best: tuple[float, object, int] | None = None
     first_ns: int | None = None
     k = -1
     with read_messages(path, topics=[topic]) as reader:
@@ -618,10 +682,10 @@ def read_cloud_message(
             k += 1
             if want is not None:
                 if k == want:
-                    return pointcloud2_to_cloud(msg, units=units, source=f"{path}#{topic}@{k}")
+                    return pointcloud2_to_cloud(_as_pointcloud2(msg), units=units, source=f"{path}#{topic}@{k}")
                 continue
             first_ns = log_ns if first_ns is None else first_ns
-            gap = abs((log_ns - first_ns) * 1e-9 - float(time))  # type: ignore[arg-type]
+            gap = abs((log_ns - first_ns) * 1e-9 - target)
             if best is None or gap < best[0]:
                 best = (gap, msg, k)
     if k < 0:
@@ -629,23 +693,29 @@ def read_cloud_message(
     if want is not None:
         raise CloudError(f"topic {topic} has {k + 1} messages; index {want} out of range", path)
     assert best is not None
-    return pointcloud2_to_cloud(best[1], units=units, source=f"{path}#{topic}@{best[2]}")
+    return pointcloud2_to_cloud(_as_pointcloud2(best[1]), units=units, source=f"{path}#{topic}@{best[2]}")
 
 
-def _unpack_item(item: Any) -> tuple[str, str, int, Any]:
+def _as_pointcloud2(msg: object) -> PointCloud2Msg:
+    # a message of the PointCloud2 topic asked for (anything else fails on its first missing attribute)
+    return cast(PointCloud2Msg, msg)
+
+
+def _unpack_item(item: tuple[str, str, int, object] | _MessageItem) -> tuple[str, str, int, object]:
     if isinstance(item, tuple):
         return item[0], item[1], int(item[2]), item[3]
     return item.topic, getattr(item, "msgtype", ""), int(getattr(item, "log_time_ns", 0)), item.msg
 
 
-def write_npz(path: str | Path, xyz: np.ndarray, **arrays: np.ndarray) -> Path:
+def write_npz(path: str | Path, xyz: ArrayLike, **arrays: GenericArray) -> Path:
     """Write a cloud as NPZ (`xyz` plus any per-point or metadata arrays), compressed.
 
     Callers handle `--force` and atomicity (see `sa_cli.outputs.atomic_path`).
     """
     p = Path(path)
     with open(p, "wb") as fh:
-        np.savez_compressed(fh, xyz=np.asarray(xyz, dtype=np.float32), **arrays)
+        # numpy's stub lets **kwds fill its `allow_pickle: bool` too, so any ** mapping of arrays is refused
+        np.savez_compressed(fh, xyz=np.asarray(xyz, dtype=np.float32), **arrays)  # type: ignore[arg-type]
     return p
 
 
