@@ -28,21 +28,23 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sa_cli.data import FloatArray, GenericArray, IntArray, JsonDict, Trial, TrialInfo
 from sa_cli.errors import LogFormatError, SchemaError
+from sa_cli.replay import resample as rs
 from sa_cli.replay.urdf import asset_chain
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
+    from collections.abc import Callable, Mapping
 
+    from sa_cli.replay.codec import ColumnTable
     from sa_cli.replay.mcap_io import RawTopic
     from sa_cli.replay.reader import DecodedTopic, Recording
     from sa_cli.replay.resample import ReplayConfig
-    from sa_cli.replay.topics import TopicMap
-    from sa_cli.replay.trial import Trial
+    from sa_cli.replay.topics import SignalSpec, TopicMap
 
 FORMAT = "harmonic"
 TEXT_DIR = "text_data"
@@ -115,7 +117,7 @@ def run_labels(run: Path) -> tuple[str, str, int]:
 # ------------------------------------------------------------------------------------------ metadata
 
 
-def _load_yaml(path: Path) -> Any:
+def _load_yaml(path: Path) -> object:
     from sa_cli.replay.rosbag_io import load_yaml_plain  # safe, no aliases, size-capped
 
     try:
@@ -126,7 +128,7 @@ def _load_yaml(path: Path) -> Any:
         raise SchemaError(exc.message, path) from None
 
 
-def read_run_info(run: Path) -> dict[str, Any]:
+def read_run_info(run: Path) -> JsonDict:
     """``stats/run_info.yaml`` as a dict (the file is a list of [key, value] pairs).
 
     Raises:
@@ -139,15 +141,18 @@ def read_run_info(run: Path) -> dict[str, Any]:
     doc = _load_yaml(path)
     if not isinstance(doc, list) or not all(isinstance(r, (list, tuple)) and len(r) == 2 for r in doc):
         raise SchemaError("expected a YAML list of [key, value] pairs", path)
-    info = {str(k): v for k, v in doc}
+    info: JsonDict = {str(k): v for k, v in doc}
+    times: dict[str, float] = {}
     for key in ("start_time", "end_time"):
+        if key not in info:
+            raise SchemaError(f"no {key}", path)
+        v = info[key]
         try:
-            info[key] = float(info[key])
-        except KeyError:
-            raise SchemaError(f"no {key}", path) from None
+            times[key] = float(v)  # type: ignore[arg-type]  # a YAML scalar of any type: float() decides
         except (TypeError, ValueError):
-            raise SchemaError(f"{key} is not a number: {info[key]!r}", path) from None
-    if info["end_time"] < info["start_time"]:
+            raise SchemaError(f"{key} is not a number: {v!r}", path) from None
+    info |= times
+    if times["end_time"] < times["start_time"]:
         raise SchemaError("end_time is before start_time", path)
     return info
 
@@ -157,7 +162,7 @@ class Morsels:
     """``morsel.yaml``: the morsel keys by index (null ones included), their transforms, the stated goal."""
 
     indices: tuple[int, ...]
-    transforms: dict[int, np.ndarray | None]
+    transforms: dict[int, FloatArray | None]
     stated_goal: int | None
     goal_success: bool | None
     any_success: bool | None
@@ -178,7 +183,7 @@ def read_morsels(run: Path) -> Morsels:
     doc = _load_yaml(path)
     if not isinstance(doc, dict):
         raise SchemaError("expected a YAML mapping", path)
-    transforms: dict[int, np.ndarray | None] = {}
+    transforms: dict[int, FloatArray | None] = {}
     for key, value in doc.items():
         m = MORSEL_KEY.fullmatch(str(key))
         if not m:
@@ -236,22 +241,23 @@ def assistance_of(control_mode: str) -> tuple[str, str]:
 # -------------------------------------------------------------------------------------------- streams
 
 
-def _seconds_to_ns(s: np.ndarray) -> np.ndarray:
+def _seconds_to_ns(s: FloatArray) -> IntArray:
     whole = np.floor(s)
     return whole.astype(np.int64) * 1_000_000_000 + np.round((s - whole) * 1e9).astype(np.int64)
 
 
-def stream_times(ts: np.ndarray, start_time: float) -> np.ndarray:
+def stream_times(ts: object, start_time: float) -> IntArray:
     """int64 ns epoch times of a ``timestamp`` column (relative ones shifted by start_time, module doc)."""
-    ts = np.asarray(ts, float)
-    if ts.size and np.all(ts < RELATIVE_BELOW_S):
-        return _seconds_to_ns(np.array([start_time]))[0] + np.round(ts * 1e9).astype(np.int64)
-    return _seconds_to_ns(ts)
+    s: FloatArray = np.asarray(ts, float)
+    if s.size and np.all(s < RELATIVE_BELOW_S):
+        out: IntArray = _seconds_to_ns(np.array([start_time]))[0] + np.round(s * 1e9).astype(np.int64)
+        return out
+    return _seconds_to_ns(s)
 
 
 def read_stream(
     run: Path, name: str, times_only: bool = False
-) -> tuple[list[str], dict[str, np.ndarray]] | None:
+) -> tuple[list[str], dict[str, GenericArray]] | None:
     """Header and columns of ``text_data/<name>.csv`` (numbers as float64, others as str), None if absent.
 
     `times_only` reads just the ``timestamp`` column (for streams listed but not decoded).
@@ -276,7 +282,7 @@ def read_stream(
     header = [str(c).strip() for c in df.columns]
     if "timestamp" not in header:
         raise SchemaError(f"no column 'timestamp' (columns: {', '.join(header[:12])})", path)
-    cols: dict[str, np.ndarray] = {}
+    cols: dict[str, GenericArray] = {}
     for raw_name, name_ in zip(df.columns, header, strict=True):
         s = df[raw_name]
         if s.dtype.kind in "biuf" or len(s) == 0:
@@ -290,9 +296,9 @@ def read_stream(
     return full or header, cols
 
 
-def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float, float]:
+def _meta_columns(run: Path) -> tuple[dict[str, ColumnTable], float, float]:
     info = read_run_info(run)
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, ColumnTable] = {}
     # two messages, at start_time ("start") and end_time ("end"): the run's window, usable as trial markers
     out["/run_info"] = {
         "event": np.array(["start", "end"], dtype=object),
@@ -305,7 +311,7 @@ def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float, float]:
     except SchemaError:
         morsels = None
     if morsels is not None:
-        cols: dict[str, Any] = {}
+        cols: ColumnTable = {}
         for i in morsels.indices:
             mat = morsels.transforms[i]
             cols[f"morsel{i}"] = (np.full((1, 16), np.nan) if mat is None else mat.reshape(1, 16)).astype(float)
@@ -317,7 +323,7 @@ def _meta_columns(run: Path) -> tuple[dict[str, dict[str, Any]], float, float]:
     if (run / CONTROL_MODE_FILE).is_file():
         with contextlib.suppress(SchemaError):  # reported by decode_run, raised when a trial needs it
             out["/control_mode"] = {"data": np.array([read_control_mode(run)], dtype=object)}
-    return out, info["start_time"], info["end_time"]
+    return out, _number(info["start_time"]), _number(info["end_time"])
 
 
 def _streams_and_problems(run: Path) -> tuple[list[str], list[str]]:
@@ -374,11 +380,11 @@ def decode_run(
             problems.append(f"{TEXT_DIR}/{name}.csv: {exc.message}")
             continue
         assert got is not None
-        _, cols = got
-        ns = stream_times(cols["timestamp"], start_time)
+        _, columns = got
+        ns = stream_times(columns["timestamp"], start_time)
         order = np.argsort(ns, kind="stable")
         ns = ns[order]
-        cols = {k: v[order] for k, v in cols.items()}
+        cols = {k: v[order] for k, v in columns.items()}
         n = int(ns.shape[0])
         infos.append(TopicInfo(topic, f"harmonic/{name}", n, None, int(ns[0]) if n else None,
                                int(ns[-1]) if n else None, "csv"))
@@ -398,7 +404,7 @@ def open_run(path: str | Path, topics: set[str] | None = None) -> tuple[list[Raw
     names, problems = _streams_and_problems(run)
     raws = []
 
-    def raw(topic: str, encoding: str, header: list[str], ns: np.ndarray) -> RawTopic:
+    def raw(topic: str, encoding: str, header: list[str], ns: IntArray) -> RawTopic:
         z = np.zeros(ns.shape[0], np.int64)
         return RawTopic(topic, f"harmonic/{topic[1:]}", encoding, "", ",".join(header), ns, b"", z, z)
 
@@ -414,15 +420,18 @@ def open_run(path: str | Path, topics: set[str] | None = None) -> tuple[list[Raw
             problems.append(f"{TEXT_DIR}/{name}.csv: {exc.message}")
             continue
         assert got is not None
-        header, cols = got
-        raws.append(raw(f"/{name}", "csv", header, np.sort(stream_times(cols["timestamp"], start_time))))
+        header, columns = got
+        raws.append(raw(f"/{name}", "csv", header, np.sort(stream_times(columns["timestamp"], start_time))))
     return raws, problems
 
 
 # --------------------------------------------------------------------------------------------- trials
+#
+# `build_trials` composes one extractor per signal of the ``harmonic`` map; each names the stream file and
+# column it could not find. The order of the calls is the order in which problems are reported.
 
 
-def _spec(v: Any, default_field: str = "") -> tuple[str, str]:
+def _spec(v: object, default_field: str = "") -> tuple[str, str]:
     if isinstance(v, dict):
         return str(v.get("topic", "")), str(v.get("field", default_field))
     return str(v), default_field
@@ -432,7 +441,7 @@ def _file_of(topic: str) -> str:
     return f"{TEXT_DIR}/{topic.lstrip('/')}.csv"
 
 
-def _columns(dt: DecodedTopic, names: list[str], run: Path) -> np.ndarray:
+def _columns(dt: DecodedTopic, names: list[str], run: Path) -> FloatArray:
     missing = [c for c in names if c not in dt.cols]
     if missing:
         raise SchemaError(
@@ -440,175 +449,286 @@ def _columns(dt: DecodedTopic, names: list[str], run: Path) -> np.ndarray:
             + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""), run)
     out = []
     for c in names:
-        v = dt.cols[c]
+        v = np.asarray(dt.cols[c])
         if v.dtype == object:
             raise SchemaError(f"{_file_of(dt.topic)}: column {c!r} holds non-numbers", run)
         out.append(np.asarray(v, float))
     return np.stack(out, axis=1)
 
 
+def _first(dt: DecodedTopic, column: str) -> object:
+    """The first value of a metadata topic's column (the one message of /morsel, /control_mode, /run_info)."""
+    v: object = dt.cols[column][0]
+    return v
+
+
+def _number(v: object) -> float:
+    if isinstance(v, (int, float, np.integer, np.floating, str)):
+        return float(v)
+    return float(np.asarray(v, float).reshape(-1)[0])
+
+
 MICO_URDF = "mico.urdf"  # the simulator's MICO model (m1n6s200), read here without the simulator
 MICO_TOOL_LINK = "m1n6s200_end_effector"  # its tool frame (sa_cli.sim.arm: tool_yaw 0 on the MICO)
 
 
-def fk_orientation(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fk_orientation(joints: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Tool-frame position and orientation (x, y, z, w) of (N, 6) MICO joint angles (rad) with sa's MICO
     model (`sa_cli/sim/assets/mico.urdf`, m1n6s200), by the numpy URDF chain of `sa_cli.replay.urdf`
     (equal to the simulator's PyBullet FK to 1e-6: tests/test_urdf.py)."""
     return asset_chain(MICO_URDF, MICO_TOOL_LINK).fk(np.asarray(joints, float))
 
 
-def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list[Trial]:
-    """The `Trial` of a decoded HARMONIC run, through the ``harmonic`` topic map (docs/harmonic.md).
+@dataclass(frozen=True)
+class RunStreams:
+    """A decoded run with the ``harmonic`` map's signals and the run's window: what the extractors read.
+
+    Attributes:
+        rec: the decoded run.
+        run: its folder.
+        signals: the map's signals (topic and column prefix each).
+        start: start_time of run_info.yaml (ns).
+        end: end_time of run_info.yaml (ns).
+    """
+
+    rec: Recording
+    run: Path
+    signals: dict[str, SignalSpec]
+    start: int
+    end: int
+
+    def stream(self, name: str, required: bool) -> tuple[DecodedTopic | None, str]:
+        """The decoded stream of signal `name` and its field (column prefix); None when not mapped or absent.
+
+        Raises:
+            SchemaError: a `required` stream file is missing or has no rows.
+        """
+        spec = self.signals.get(name)
+        if spec is None:
+            return None, ""
+        topic, field_ = _spec(spec)
+        dt = self.rec.topics.get(topic)
+        if dt is None:
+            present = any(i.topic == topic for i in self.rec.infos)
+            if required:
+                why = "has no rows" if present else "is missing"
+                raise SchemaError(f"stream file {_file_of(topic)} {why} (needed for {name})", self.run)
+            if not present:
+                warnings.warn(f"{self.run}: stream file {_file_of(topic)} is missing; no {name}", stacklevel=4)
+        return dt, field_
+
+    def required(self, name: str) -> tuple[DecodedTopic, str]:
+        """`stream` of a signal the trial cannot do without."""
+        dt, field_ = self.stream(name, True)
+        if dt is None:  # not mapped
+            raise SchemaError(f"the topic map names no {name} stream", self.run)
+        return dt, field_
+
+    def window(self, dt: DecodedTopic) -> tuple[IntArray, IntArray]:
+        """Sorted unique times of a stream within [start, end] and their row indices."""
+        ts = dt.log_ns
+        idx = rs.clean_times(ts, f"{self.run}: {_file_of(dt.topic)}")
+        ts = ts[idx]
+        sel = (ts >= self.start) & (ts <= self.end)
+        return ts[sel], idx[sel]
+
+
+@dataclass(frozen=True)
+class Clock:
+    """The trial's analysis clock: grid times (ns) and the resampling tolerances."""
+
+    grid: IntArray
+    snap: int
+    timeout: int
+
+    @property
+    def n(self) -> int:
+        """Number of grid steps."""
+        return int(self.grid.shape[0])
+
+
+def _decoded_for(rec: Recording, topic_map: TopicMap) -> Recording:
+    """The run decoded with every topic the map reads (decoded again when it was decoded for another map)."""
+    needed = topic_map.topics_needed([])
+    if needed <= set(rec.topics):
+        return rec
+    return decode_run(Path(rec.path), needed)
+
+
+def run_window(rec: Recording, run: Path) -> tuple[int, int]:
+    """(start, end) ns of the run from run_info.yaml, after checking the three metadata files were read.
 
     Raises:
-        SchemaError: a missing stream file or column (named), a p_goal count that differs from the
-            number of morsel keys, no pose samples in the run_info window.
+        SchemaError: run_info.yaml, morsel.yaml or control_mode.txt missing or unreadable (as decode reported).
     """
-    from sa_cli.replay import resample as rs
-    from sa_cli.replay.trial import Trial, TrialInfo
-
-    run = Path(rec.path)
-    if topic_map.name == "sa":  # the default map means the harmonic one for a HARMONIC run
-        from sa_cli.replay.topics import load_topic_map
-
-        topic_map = load_topic_map("harmonic")
-        needed = topic_map.topics_needed([])
-        if not needed <= set(rec.topics):  # decoded for the sa map's topics: decode what this map reads
-            rec = decode_run(run, needed)
-    sig = topic_map.signals
     for topic, what in (("/run_info", RUN_INFO), ("/morsel", MORSEL_FILE), ("/control_mode", CONTROL_MODE_FILE)):
         if topic not in rec.topics:
             detail = next((p for p in rec.problems if p.startswith(str(what))), f"{what}: missing")
             raise SchemaError(detail, run)
-    ri = rec.topics["/run_info"].cols
-    start = int(stream_times(np.array([float(ri["start_time"][0])]), 0.0)[0])
-    end = int(stream_times(np.array([float(ri["end_time"][0])]), 0.0)[0])
-    mc = rec.topics["/morsel"].cols
-    control_mode = str(rec.topics["/control_mode"].cols["data"][0])
+    ri = rec.topics["/run_info"]
+    start = int(stream_times(np.array([_number(_first(ri, "start_time"))]), 0.0)[0])
+    end = int(stream_times(np.array([_number(_first(ri, "end_time"))]), 0.0)[0])
+    return start, end
+
+
+def morsel_goals(mc: ColumnTable) -> tuple[list[int], list[int], tuple[str, ...], FloatArray]:
+    """The morsel keys' indices, the non-null ones, their goal names ``morsel<i>`` and goals (G, 7): the
+    morsel transforms' translations, orientation unknown (a zero quaternion: a morsel's orientation is not
+    a goal orientation for the fork)."""
     indices = sorted(int(k[6:]) for k in mc if MORSEL_KEY.fullmatch(k))
-    present = [i for i in indices if not np.all(np.isnan(mc[f"morsel{i}"][0]))]
-    goal_names = tuple(f"morsel{i}" for i in present)
+    rows = {i: np.asarray(mc[f"morsel{i}"][0], float) for i in indices}
+    present = [i for i in indices if not np.all(np.isnan(rows[i]))]
     goals = np.zeros((len(present), 7))
     for j, i in enumerate(present):
-        goals[j, :3] = np.asarray(mc[f"morsel{i}"][0], float).reshape(4, 4)[:3, 3]
-    # orientation of a morsel is not a goal orientation for the fork: left unknown (zero quaternion)
+        goals[j, :3] = rows[i].reshape(4, 4)[:3, 3]
+    return indices, present, tuple(f"morsel{i}" for i in present), goals
 
-    def stream(name: str, required: bool) -> tuple[Any, str]:
-        spec = sig.get(name)
-        if spec is None:
-            return None, ""
-        topic, field_ = _spec(spec)
-        dt = rec.topics.get(topic)
-        if dt is None:
-            present_ = any(i.topic == topic for i in rec.infos)
-            if required:
-                why = "has no rows" if present_ else "is missing"
-                raise SchemaError(f"stream file {_file_of(topic)} {why} (needed for {name})", run)
-            if not present_:
-                warnings.warn(f"{run}: stream file {_file_of(topic)} is missing; no {name}", stacklevel=3)
-        return dt, field_
 
-    def window(dt: Any) -> tuple[np.ndarray, np.ndarray]:
-        ts = dt.log_ns
-        idx = rs.clean_times(ts, f"{run}: {_file_of(dt.topic)}")
-        ts = ts[idx]
-        sel = (ts >= start) & (ts <= end)
-        return ts[sel], idx[sel]
+def extract_pose(src: RunStreams, cfg: ReplayConfig) -> tuple[DecodedTopic, IntArray, IntArray, FloatArray, Clock]:
+    """The fork tip ({field}_x/_y/_z, required) in the run window and the analysis clock it defines (from
+    start_time to the last pose sample or end_time, or the samples themselves at rate 0), interpolated.
 
-    pose_t, pose_f = stream("pose", True)
-    pts, pidx = window(pose_t)
+    Raises:
+        SchemaError: the stream or its columns are missing, or no sample lies in the window.
+    """
+    pose_t, pose_f = src.required("pose")
+    pts, pidx = src.window(pose_t)
     if pts.size == 0:
-        raise SchemaError(f"{_file_of(pose_t.topic)}: no samples between start_time and end_time", run)
-    px = _columns(pose_t, [f"{pose_f}_{a}" for a in "xyz"], run)[pidx]
-    grid = pts if cfg.rate == 0 else rs.make_grid(start, int(min(end, pts[-1])), cfg.rate)
-    n = grid.shape[0]
-    snap = cfg.snap_ns
-    timeout = int(round(cfg.command_timeout * 1e9))
-    x = rs.interp_linear(pts, px, grid, snap)
+        raise SchemaError(f"{_file_of(pose_t.topic)}: no samples between start_time and end_time", src.run)
+    px = _columns(pose_t, [f"{pose_f}_{a}" for a in "xyz"], src.run)[pidx]
+    grid = pts if cfg.rate == 0 else rs.make_grid(src.start, int(min(src.end, pts[-1])), cfg.rate)
+    clock = Clock(grid, cfg.snap_ns, int(round(cfg.command_timeout * 1e9)))
+    return pose_t, pts, pidx, rs.interp_linear(pts, px, grid, clock.snap), clock
 
-    kw: dict[str, Any] = {}
-    jt, jf = stream("joints", True)
-    jts, jidx = window(jt)
+
+def extract_joints(src: RunStreams, clock: Clock) -> tuple[FloatArray, tuple[str, ...]]:
+    """Arm joints mico_joint_1..6{field} (required) and both fingers when logged, unwrapped in time and
+    interpolated linearly; their names.
+
+    Raises:
+        SchemaError: the stream or an arm-joint column is missing, or no sample lies in the window.
+    """
+    jt, jf = src.required("joints")
+    jts, jidx = src.window(jt)
     if jts.size == 0:
-        raise SchemaError(f"{_file_of(jt.topic)}: no samples between start_time and end_time", run)
-    jpos = _columns(jt, [f"{j}{jf or '_pos'}" for j in ARM_JOINTS], run)[jidx]
+        raise SchemaError(f"{_file_of(jt.topic)}: no samples between start_time and end_time", src.run)
+    jpos = _columns(jt, [f"{j}{jf or '_pos'}" for j in ARM_JOINTS], src.run)[jidx]
     fingers = [f"{j}{jf or '_pos'}" for j in JOINTS[6:]]
     if all(c in jt.cols for c in fingers):
-        jpos = np.concatenate([jpos, _columns(jt, fingers, run)[jidx]], axis=1)
-    joints = rs.interp_linear(jts, np.unwrap(jpos, axis=0), grid, snap)
-    kw["joints"], kw["joint_names"] = joints, JOINTS[: joints.shape[1]]
+        jpos = np.concatenate([jpos, _columns(jt, fingers, src.run)[jidx]], axis=1)
+    joints = rs.interp_linear(jts, np.unwrap(jpos, axis=0), clock.grid, clock.snap)
+    return joints, JOINTS[: joints.shape[1]]
+
+
+def extract_orientation(
+    src: RunStreams, clock: Clock, joints: FloatArray, pose_t: DecodedTopic, pts: IntArray, pidx: IntArray
+) -> tuple[FloatArray, dict[str, object]]:
+    """The tool orientation from FK of the arm joints, and ``fk_position_error_m``: the median distance of
+    the FK position from the logged mico_end_effector_x/y/z (when logged; a warning above `FK_WARN_M`)."""
     fk_x, q = fk_orientation(joints[:, :6])
-    ee_t = rec.topics.get(pose_t.topic)
-    if ee_t is not None and all(f"mico_end_effector_{a}" in ee_t.cols for a in "xyz"):
-        ee = rs.interp_linear(pts, _columns(ee_t, [f"mico_end_effector_{a}" for a in "xyz"], run)[pidx], grid, snap)
-        err = float(np.median(np.linalg.norm(fk_x - ee, axis=1)))
-        kw_extra = {"fk_position_error_m": err}
-        if err > FK_WARN_M:
-            warnings.warn(
-                f"{run}: FK of the recorded joints with sa's MICO model is {err * 100:.1f} cm from the recorded "
-                "mico_end_effector (median): the orientation from FK may not match this copy's conventions",
-                stacklevel=2)
-    else:
-        kw_extra = {}
+    ee_cols = [f"mico_end_effector_{a}" for a in "xyz"]
+    if not all(c in pose_t.cols for c in ee_cols):
+        return q, {}
+    ee = rs.interp_linear(pts, _columns(pose_t, ee_cols, src.run)[pidx], clock.grid, clock.snap)
+    err = float(np.median(np.linalg.norm(fk_x - ee, axis=1)))
+    if err > FK_WARN_M:
+        warnings.warn(
+            f"{src.run}: FK of the recorded joints with sa's MICO model is {err * 100:.1f} cm from the recorded "
+            "mico_end_effector (median): the orientation from FK may not match this copy's conventions",
+            stacklevel=3)
+    return q, {"fk_position_error_m": err}
 
-    ut, uf = stream("user_cmd", True)
-    uts, uidx = window(ut)
-    u_h = rs.hold(uts, _columns(ut, [f"{uf}_{s}" for s in TWIST_SUFFIXES], run)[uidx], grid, snap, timeout)
 
-    at, af = stream("robot_cmd", False)
+def extract_user_cmd(src: RunStreams, clock: Clock) -> FloatArray:
+    """u_h (N, 6): the user's twist {field}_x, _y, _z, _r, _p, _yaw (required), held with the timeout."""
+    ut, uf = src.required("user_cmd")
+    uts, uidx = src.window(ut)
+    twist = _columns(ut, [f"{uf}_{s}" for s in TWIST_SUFFIXES], src.run)[uidx]
+    return rs.hold(uts, twist, clock.grid, clock.snap, clock.timeout)
+
+
+def extract_robot_cmd(src: RunStreams, clock: Clock) -> dict[str, object]:
+    """u_robot (N, 6): the executed twist (optional: a stream without its columns gives a warning, none)."""
+    at, af = src.stream("robot_cmd", False)
     exec_cols = [f"{af}_{s}" for s in TWIST_SUFFIXES]
     if at is not None and not any(c in at.cols for c in exec_cols):  # optional signal: absent, not an error
-        warnings.warn(f"{run}: {_file_of(at.topic)} has no {af}_* columns; no executed twist", stacklevel=2)
-        at = None
-    if at is not None:
-        ats, aidx = window(at)
-        kw["u_robot"] = rs.hold(ats, _columns(at, [f"{af}_{s}" for s in TWIST_SUFFIXES], run)[aidx], grid, snap,
-                                timeout)
-    bt, bf = stream("assistance", False)
-    found: list[int] = []
-    if bt is not None:
-        prefix = re.compile(rf"{re.escape(bf or 'p_goal')}_(\d+)")
-        found = sorted(int(m.group(1)) for c in bt.cols if (m := prefix.fullmatch(c)))
-        if found and (len(found) != len(indices) or found != list(range(len(found)))):
-            cols_ = ", ".join(f"{bf or 'p_goal'}_{i}" for i in found) or "none"
-            raise SchemaError(
-                f"{_file_of(bt.topic)}: {len(found)} {bf or 'p_goal'} column(s) ({cols_}) for {len(indices)} morsel "
-                f"key(s) in {MORSEL_FILE} ({', '.join(f'morsel{i}' for i in indices)})", run)
-        if found and indices != list(range(len(indices))):
-            raise SchemaError(f"morsel keys {indices} are not morsel0..morsel{len(indices) - 1}", run / MORSEL_FILE)
-    if bt is not None and found:  # no p_goal columns at all: nothing logged (belief None)
-        bts, bidx = window(bt)
-        # p_goal_i belongs to morsel{i}: columns taken by index, the null morsels' dropped
-        p_all = _columns(bt, [f"{bf or 'p_goal'}_{i}" for i in indices], run)[bidx]
-        absent = [k for k, i in enumerate(indices) if i not in present]
-        if absent and p_all.size and np.nanmax(np.abs(p_all[:, absent])) > 1e-9:
-            warnings.warn(f"{run}: {_file_of(bt.topic)}: null morsel(s) "
-                          f"{', '.join(f'morsel{indices[k]}' for k in absent)} have non-zero p_goal; dropped",
-                          stacklevel=2)
-        belief = p_all[:, [k for k, i in enumerate(indices) if i in present]]
-        if bts.size:
-            kw["belief"] = rs.hold(bts, belief, grid, snap, None, np.nan)
-    rt, _ = stream("raw", False)
-    if rt is not None:
-        rts, ridx = window(rt)
-        axes = [c for c in ("axes_x", "axes_y", "axes_z") if c in rt.cols]
-        buttons = sorted((c for c in rt.cols if re.fullmatch(r"buttons_\d+", c)), key=lambda c: int(c[8:]))
-        if axes and rts.size:
-            kw["raw_axes"] = rs.hold(rts, _columns(rt, axes, run)[ridx], grid, snap, None, 0.0)
-        if buttons and rts.size:
-            kw["raw_buttons"] = rs.hold(rts, _columns(rt, buttons, run)[ridx], grid, snap, None, 0.0)
+        warnings.warn(f"{src.run}: {_file_of(at.topic)} has no {af}_* columns; no executed twist", stacklevel=3)
+        return {}
+    if at is None:
+        return {}
+    ats, aidx = src.window(at)
+    twist = _columns(at, exec_cols, src.run)[aidx]
+    return {"u_robot": rs.hold(ats, twist, clock.grid, clock.snap, clock.timeout)}
 
+
+def extract_belief(src: RunStreams, clock: Clock, indices: list[int], present: list[int]) -> dict[str, object]:
+    """The logged belief (N, G): ``{field}_i`` belongs to morsel<i>, columns taken by index and the null
+    morsels' dropped (with a warning if they were not 0), held without timeout; none when no such column.
+
+    Raises:
+        SchemaError: the p_goal columns are not one per morsel key, or the keys are not morsel0..morselK.
+    """
+    bt, bf = src.stream("assistance", False)
+    if bt is None:
+        return {}
+    name = bf or "p_goal"
+    prefix = re.compile(rf"{re.escape(name)}_(\d+)")
+    found = sorted(int(m.group(1)) for c in bt.cols if (m := prefix.fullmatch(c)))
+    if not found:  # no p_goal columns at all: nothing logged (belief None)
+        return {}
+    if len(found) != len(indices) or found != list(range(len(found))):
+        cols_ = ", ".join(f"{name}_{i}" for i in found)
+        raise SchemaError(
+            f"{_file_of(bt.topic)}: {len(found)} {name} column(s) ({cols_}) for {len(indices)} morsel "
+            f"key(s) in {MORSEL_FILE} ({', '.join(f'morsel{i}' for i in indices)})", src.run)
+    if indices != list(range(len(indices))):
+        raise SchemaError(f"morsel keys {indices} are not morsel0..morsel{len(indices) - 1}", src.run / MORSEL_FILE)
+    bts, bidx = src.window(bt)
+    p_all = _columns(bt, [f"{name}_{i}" for i in indices], src.run)[bidx]
+    absent = [k for k, i in enumerate(indices) if i not in present]
+    if absent and p_all.size and np.nanmax(np.abs(p_all[:, absent])) > 1e-9:
+        warnings.warn(f"{src.run}: {_file_of(bt.topic)}: null morsel(s) "
+                      f"{', '.join(f'morsel{indices[k]}' for k in absent)} have non-zero p_goal; dropped",
+                      stacklevel=3)
+    belief = p_all[:, [k for k, i in enumerate(indices) if i in present]]
+    if not bts.size:
+        return {}
+    return {"belief": rs.hold(bts, belief, clock.grid, clock.snap, None, np.nan)}
+
+
+def extract_raw(src: RunStreams, clock: Clock) -> dict[str, object]:
+    """The joystick: axes_x/_y/_z and buttons_<i> (by number), held without timeout (0 before the first)."""
+    rt, _ = src.stream("raw", False)
+    if rt is None:
+        return {}
+    rts, ridx = src.window(rt)
+    axes: list[str] = [c for c in ("axes_x", "axes_y", "axes_z") if c in rt.cols]
+    buttons = sorted((c for c in rt.cols if re.fullmatch(r"buttons_\d+", c)), key=lambda c: int(c[8:]))
+    out: dict[str, object] = {}
+    if axes and rts.size:
+        out["raw_axes"] = rs.hold(rts, _columns(rt, axes, src.run)[ridx], clock.grid, clock.snap, None, 0.0)
+    if buttons and rts.size:
+        out["raw_buttons"] = rs.hold(rts, _columns(rt, buttons, src.run)[ridx], clock.grid, clock.snap, None, 0.0)
+    return out
+
+
+def stated_goal(run: Path, mc: ColumnTable, goal_names: tuple[str, ...]) -> str:
+    """The goal name of morsel.yaml's stated_goal ("" with a warning when it is null or a null morsel)."""
+    stated = int(np.asarray(mc["stated_goal"])[0])
+    name = f"morsel{stated}" if stated >= 0 else ""
+    if name not in goal_names:
+        what = f"stated_goal {stated} is not a non-null morsel" if stated >= 0 else "stated_goal is null"
+        warnings.warn(f"{run}: {what}; true goal unknown", stacklevel=3)
+        return ""
+    return name
+
+
+def trial_info(run: Path, defaults: Mapping[str, object], control_mode: str, goal_names: tuple[str, ...],
+               initial_goal: str) -> TrialInfo:
+    """The run's metadata: participant, kind and number from its path, assistance from control_mode."""
     participant, kind, number = run_labels(run)
     stage, assistance = assistance_of(control_mode)
-    stated = int(mc["stated_goal"][0])
-    stated_name = f"morsel{stated}" if stated >= 0 else ""
-    if stated_name not in goal_names:
-        what = f"stated_goal {stated} is not a non-null morsel" if stated >= 0 else "stated_goal is null"
-        warnings.warn(f"{run}: {what}; true goal unknown", stacklevel=2)
-    gs, anys = float(mc["goal_success"][0]), float(mc["any_success"][0])
-    defaults = dict(topic_map.defaults)
-    info = TrialInfo(
+    return TrialInfo(
         study=str(defaults.get("study", "harmonic")),
         subject=participant,
         group=str(defaults.get("group", "uninjured")),
@@ -618,15 +738,45 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list
         stage=stage,
         assistance=assistance,
         goal_names=goal_names,
-        initial_goal=stated_name if stated_name in goal_names else "",
+        initial_goal=initial_goal,
     )
-    true_goal = np.full(n, goal_names.index(stated_name) if stated_name in goal_names else -1, np.int64)
+
+
+def _flag(mc: ColumnTable, key: str) -> bool | None:
+    v = float(np.asarray(mc[key])[0])
+    return None if np.isnan(v) else bool(v)
+
+
+def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list[Trial]:
+    """The `Trial` of a decoded HARMONIC run, through the ``harmonic`` topic map (docs/harmonic.md; the
+    caller, `topics.build_trials`, reads a run given the default ``sa`` map with the ``harmonic`` one).
+
+    Raises:
+        SchemaError: a missing stream file or column (named), a p_goal count that differs from the
+            number of morsel keys, no pose samples in the run_info window.
+    """
+    run = Path(rec.path)
+    rec = _decoded_for(rec, topic_map)
+    start, end = run_window(rec, run)
+    src = RunStreams(rec, run, topic_map.signals, start, end)
+    mc = rec.topics["/morsel"].cols
+    control_mode = str(_first(rec.topics["/control_mode"], "data"))
+    indices, present, goal_names, goals = morsel_goals(mc)
+    pose_t, pts, pidx, x, clock = extract_pose(src, cfg)
+    joints, joint_names = extract_joints(src, clock)
+    q, fk_extra = extract_orientation(src, clock, joints, pose_t, pts, pidx)
+    u_h = extract_user_cmd(src, clock)
+    kw = extract_robot_cmd(src, clock) | extract_belief(src, clock, indices, present) | extract_raw(src, clock)
+    initial = stated_goal(run, mc, goal_names)
+    info = trial_info(run, topic_map.defaults, control_mode, goal_names, initial)
+    n = clock.n
+    participant, kind, _ = run_labels(run)
     trial_id = "/".join(str(p) for p in (participant, kind, run.name) if p) or run.name
     return [Trial.create(
-        info=info, trial_id=trial_id, source=str(run), start_ns=start, t=(grid - start) / 1e9, x=x, q=q, u_h=u_h,
-        gripper=np.zeros(n), mode=np.full(n, -1), goals=goals, goal_names=goal_names, true_goal=true_goal,
-        success=None if np.isnan(gs) else bool(gs),
-        extra={"control_mode": control_mode, "any_success": None if np.isnan(anys) else bool(anys),
-               "end_ns": end, **kw_extra},
-        **kw,
+        info=info, trial_id=trial_id, source=str(run), start_ns=start, t=(clock.grid - start) / 1e9, x=x, q=q,
+        u_h=u_h, gripper=np.zeros(n), mode=np.full(n, -1), goals=goals, goal_names=goal_names,
+        true_goal=np.full(n, goal_names.index(initial) if initial else -1, np.int64),
+        success=_flag(mc, "goal_success"),
+        extra={"control_mode": control_mode, "any_success": _flag(mc, "any_success"), "end_ns": end, **fk_extra},
+        joints=joints, joint_names=joint_names, **kw,
     )]

@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
+from sa_cli.data import FloatArray, IntArray
 from sa_cli.errors import ConfigError
+
+_S = TypeVar("_S", bound="np.generic[object]")
 
 
 @dataclass(frozen=True)
@@ -48,7 +53,7 @@ class DuplicateTimestampWarning(UserWarning):
     """A stream had samples with identical timestamps; the later ones were dropped."""
 
 
-def clean_times(ts: np.ndarray, name: str = "stream") -> np.ndarray:
+def clean_times(ts: IntArray, name: str = "stream") -> IntArray:
     """Indices that sort a stream by time and drop duplicate timestamps (with a warning).
 
     Args:
@@ -58,7 +63,7 @@ def clean_times(ts: np.ndarray, name: str = "stream") -> np.ndarray:
     Returns:
         Index array into the original stream.
     """
-    order = np.argsort(ts, kind="stable")
+    order: IntArray = np.argsort(ts, kind="stable")
     s = ts[order]
     keep = np.r_[True, s[1:] != s[:-1]] if s.size else np.zeros(0, bool)
     if s.size and not keep.all():
@@ -70,7 +75,7 @@ def clean_times(ts: np.ndarray, name: str = "stream") -> np.ndarray:
     return order[keep]
 
 
-def make_grid(start_ns: int, end_ns: int, rate: float) -> np.ndarray:
+def make_grid(start_ns: int, end_ns: int, rate: float) -> IntArray:
     """Grid times ``start_ns + round(k / rate s)`` for k = 0.. while <= `end_ns` (int64 ns)."""
     if end_ns < start_ns:
         return np.zeros(0, np.int64)
@@ -79,16 +84,16 @@ def make_grid(start_ns: int, end_ns: int, rate: float) -> np.ndarray:
     return start_ns + np.round(np.arange(k) * step).astype(np.int64)
 
 
-def _bracket(ts: np.ndarray, grid: np.ndarray, snap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _bracket(ts: IntArray, grid: IntArray, snap: int) -> tuple[IntArray, IntArray, FloatArray]:
     """Left/right sample indices and weight of the right one for each grid time (clamped at the ends)."""
     n = ts.shape[0]
     if n == 1:
         z = np.zeros(grid.shape[0], np.int64)
         return z, z, np.zeros(grid.shape[0])
-    i1 = np.clip(np.searchsorted(ts, grid, side="right"), 1, n - 1)
+    i1: IntArray = np.clip(np.searchsorted(ts, grid, side="right"), 1, n - 1)
     i0 = i1 - 1
     span = (ts[i1] - ts[i0]).astype(float)
-    w = np.clip((grid - ts[i0]) / span, 0.0, 1.0)
+    w: FloatArray = np.clip((grid - ts[i0]) / span, 0.0, 1.0)
     d0, d1 = np.abs(grid - ts[i0]), np.abs(ts[i1] - grid)
     near1 = (d1 <= snap) & (d1 < d0)
     w[(d0 <= snap) & ~near1] = 0.0
@@ -96,18 +101,18 @@ def _bracket(ts: np.ndarray, grid: np.ndarray, snap: int) -> tuple[np.ndarray, n
     return i0, i1, w
 
 
-def interp_linear(ts: np.ndarray, values: np.ndarray, grid: np.ndarray, snap: int = 1000) -> np.ndarray:
+def interp_linear(ts: IntArray, values: FloatArray, grid: IntArray, snap: int = 1000) -> FloatArray:
     """Linear interpolation of (N, k) or (N,) `values` at `grid` (held constant outside the samples)."""
     i0, i1, w = _bracket(ts, grid, snap)
     v0, v1 = values[i0], values[i1]
     ww = w.reshape((-1,) + (1,) * (values.ndim - 1))
-    out = v0 + ww * (v1 - v0)
+    out: FloatArray = v0 + ww * (v1 - v0)
     exact1 = w == 1.0
     out[exact1] = v1[exact1]
     return out
 
 
-def slerp(ts: np.ndarray, q: np.ndarray, grid: np.ndarray, snap: int = 1000) -> np.ndarray:
+def slerp(ts: IntArray, q: FloatArray, grid: IntArray, snap: int = 1000) -> FloatArray:
     """Spherical linear interpolation of unit quaternions (x, y, z, w) at `grid`.
 
     Samples hit exactly (within `snap` ns) are returned unchanged; in between the shorter arc is taken
@@ -125,25 +130,26 @@ def slerp(ts: np.ndarray, q: np.ndarray, grid: np.ndarray, snap: int = 1000) -> 
     b = np.where(small, w, np.sin(w * theta) / sin)
     out = a[:, None] * q0 + b[:, None] * q1s
     norm = np.linalg.norm(out, axis=1, keepdims=True)
-    out = out / np.where(norm > 0, norm, 1.0)
+    out = np.asarray(out / np.where(norm > 0, norm, 1.0), float)
     out[w == 0.0] = q0[w == 0.0]
     out[w == 1.0] = q1[w == 1.0]
     return out
 
 
-def hold_index(ts: np.ndarray, grid: np.ndarray, snap: int = 1000) -> np.ndarray:
+def hold_index(ts: IntArray, grid: IntArray, snap: int = 1000) -> IntArray:
     """Index of the latest sample at or before each grid time (-1 before the first sample)."""
-    return np.searchsorted(ts, grid + snap, side="right") - 1
+    idx: IntArray = np.searchsorted(ts, grid + snap, side="right") - 1
+    return idx
 
 
 def hold(
-    ts: np.ndarray,
-    values: np.ndarray,
-    grid: np.ndarray,
+    ts: IntArray,
+    values: NDArray[_S],
+    grid: IntArray,
     snap: int = 1000,
     timeout_ns: int | None = None,
     fill: float | int = 0,
-) -> np.ndarray:
+) -> NDArray[_S]:
     """Zero-order hold of `values` at `grid`; before the first sample (or older than `timeout_ns`) -> `fill`."""
     idx = hold_index(ts, grid, snap)
     valid = idx >= 0
@@ -156,7 +162,7 @@ def hold(
     return out
 
 
-def ee_velocity(t: np.ndarray, x: np.ndarray, q: np.ndarray) -> np.ndarray:
+def ee_velocity(t: FloatArray, x: FloatArray, q: FloatArray) -> FloatArray:
     """End-effector twist (vx, vy, vz, wx, wy, wz) in the base frame from a sampled pose path.
 
     Forward differences: ``v_k = (x_{k+1} - x_k) / dt``, ``w_k = rotvec(R_{k+1} R_k^T) / dt``; the last

@@ -40,6 +40,7 @@ import numpy as np
 from sa_cli.config import load_toml
 from sa_cli.data import FloatArray, GenericArray, IntArray
 from sa_cli.errors import ConfigError, SchemaError
+from sa_cli.replay import harmonic
 from sa_cli.replay import resample as rs
 from sa_cli.replay.codec import Column, ColumnTable, Ragged
 from sa_cli.replay.reader import DecodedTopic, Recording
@@ -736,9 +737,9 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: rs.ReplayConfig) -> l
         SchemaError: a required topic is missing (named), or the data are inconsistent.
     """
     if rec.fmt == "harmonic":  # CSV run folders: their own assembly (sa_cli/replay/harmonic.py)
-        from sa_cli.replay.harmonic import build_trials as build_harmonic
-
-        return build_harmonic(rec, topic_map, cfg)
+        if topic_map.name == "sa":  # the default map means the harmonic one for a HARMONIC run
+            topic_map = load_topic_map("harmonic")
+        return harmonic.build_trials(rec, topic_map, cfg)
     src = Source(rec, topic_map.resolve([i.topic for i in rec.infos]), cfg, topic_map)
     pts, px, pq = pose_samples(src)
     segs = segments(src, pts)
