@@ -49,6 +49,8 @@ ObjectArray = NDArray[np.object_]
 # ``NDArray[np.generic]`` would leave the scalar's item type ``Any``. A string: numpy scalars are not
 # subscriptable at run time.
 GenericArray: TypeAlias = "NDArray[np.generic[object]]"
+# Indices as numpy returns them (np.flatnonzero, np.argsort, np.nonzero: the platform's intp); int64 arrays fit.
+IndexArray = NDArray[np.intp]
 # A parsed JSON/TOML object (manifests, configs, metadata): values are narrowed where they are read.
 JsonDict = dict[str, object]
 
@@ -58,6 +60,7 @@ __all__ = [
     "Float32Array",
     "FloatArray",
     "GenericArray",
+    "IndexArray",
     "IntArray",
     "JsonDict",
     "ObjectArray",
