@@ -17,11 +17,12 @@ Every threshold is a field of `PrimitiveConfig` and documented in docs/grasping.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, TypedDict, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
@@ -29,6 +30,7 @@ from sa_cli.algorithms.perception.cloud import voxel_downsample as cloud_voxel_d
 from sa_cli.algorithms.perception.descriptors import gpcsd, grsd
 from sa_cli.algorithms.perception.geometry2d import min_area_rectangle
 from sa_cli.algorithms.perception.surface import FlannKdTree, estimate_normals, surface_variation_delta
+from sa_cli.data import FloatArray, IndexArray
 from sa_cli.errors import ConfigError
 
 __all__ = [
@@ -118,9 +120,9 @@ class PrimitiveConfig:
 class PlaneModel:
     """A plane n·x + d = 0 (unit n) with its inlier indices and RMS residual."""
 
-    normal: np.ndarray
+    normal: FloatArray
     d: float
-    inliers: np.ndarray
+    inliers: IndexArray
     rms: float
 
 
@@ -128,30 +130,30 @@ class PlaneModel:
 class SphereModel:
     """A sphere: centre (3,), radius, RMS radial residual, inlier indices."""
 
-    center: np.ndarray
+    center: FloatArray
     radius: float
     rms: float
-    inliers: np.ndarray
+    inliers: IndexArray
 
 
 @dataclass(frozen=True)
 class CylinderModel:
     """A cylinder: a point on the axis (3,), unit axis (3,), radius, RMS residual, inlier indices."""
 
-    point: np.ndarray
-    axis: np.ndarray
+    point: FloatArray
+    axis: FloatArray
     radius: float
     rms: float
-    inliers: np.ndarray
+    inliers: IndexArray
 
 
 @dataclass(frozen=True)
 class BoxModel:
     """A box: centre (3,), rotation (3, 3) with columns = principal axes (long, short, up), size (3,)."""
 
-    center: np.ndarray
-    rotation: np.ndarray
-    size: np.ndarray
+    center: FloatArray
+    rotation: FloatArray
+    size: FloatArray
 
 
 @dataclass(frozen=True)
@@ -179,17 +181,17 @@ class ObjectModel:
     """
 
     primitive: str
-    center: np.ndarray
-    up: np.ndarray
+    center: FloatArray
+    up: FloatArray
     radius: float = float("nan")
-    axis: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    axis: FloatArray = field(default_factory=lambda: np.zeros(3))
     height: float = float("nan")
     orientation: str = "n/a"
-    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
-    size: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+    size: FloatArray = field(default_factory=lambda: np.zeros(3))
     hollow: bool = False
     handle: bool = False
-    handle_direction: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    handle_direction: FloatArray = field(default_factory=lambda: np.zeros(3))
     delta: float = float("nan")
     probabilities: tuple[float, ...] = ()
     rms: float = float("nan")
@@ -201,7 +203,7 @@ class ObjectModel:
 # features and classification
 
 
-def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+def voxel_downsample(points: ArrayLike, voxel: float) -> FloatArray:
     """One centroid per occupied voxel (cells floor(p / voxel)), ordered by cell key.
 
     Args:
@@ -215,8 +217,8 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 def object_features(
-    points: np.ndarray, normals: np.ndarray, cfg: PrimitiveConfig, tree: FlannKdTree | None = None
-) -> np.ndarray:
+    points: FloatArray, normals: FloatArray, cfg: PrimitiveConfig, tree: FlannKdTree | None = None
+) -> FloatArray:
     """The MLP input of one object: GRSD (21) ‖ GPCSD (24), each normalised to sum 1 (45 values).
 
     Args:
@@ -256,15 +258,15 @@ class MlpModel:
         classes: class names in output order.
     """
 
-    mean: np.ndarray
-    scale: np.ndarray
-    w1: np.ndarray
-    b1: np.ndarray
-    w2: np.ndarray
-    b2: np.ndarray
+    mean: FloatArray
+    scale: FloatArray
+    w1: FloatArray
+    b1: FloatArray
+    w2: FloatArray
+    b2: FloatArray
     classes: tuple[str, ...] = PRIMITIVE_CLASSES
 
-    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+    def predict_proba(self, features: FloatArray) -> FloatArray:
         """Class probabilities (N, C) of feature rows (N, F)."""
         x = (np.atleast_2d(features) - self.mean) / self.scale
         h = np.maximum(x @ self.w1 + self.b1, 0.0)
@@ -274,15 +276,16 @@ class MlpModel:
             return np.stack([1 - p1, p1], axis=1)
         z = z - z.max(axis=1, keepdims=True)
         e = np.exp(z)
-        return e / e.sum(axis=1, keepdims=True)
+        proba: FloatArray = e / e.sum(axis=1, keepdims=True)  # numpy's stubs lose the dtype of a 2-D matmul
+        return proba
 
-    def predict(self, features: np.ndarray) -> list[str]:
+    def predict(self, features: FloatArray) -> list[str]:
         """Most probable class name of each feature row."""
         return [self.classes[i] for i in np.argmax(self.predict_proba(features), axis=1)]
 
     @classmethod
     def train(
-        cls, features: np.ndarray, labels: list[str], seed: int = 0, hidden: int = 10, max_iter: int = 5000
+        cls, features: ArrayLike, labels: list[str], seed: int = 0, hidden: int = 10, max_iter: int = 5000
     ) -> MlpModel:
         """Fit scikit-learn's `MLPClassifier` (one hidden layer of `hidden`, ReLU, Adam, seeded).
 
@@ -313,15 +316,17 @@ class MlpModel:
                 "classes": list(self.classes)}
 
     @classmethod
-    def from_dict(cls, data: dict[str, object]) -> MlpModel:
+    def from_dict(cls, data: Mapping[str, object]) -> MlpModel:
         """Inverse of `to_dict`.
 
         Raises:
             ConfigError: missing or malformed entries.
         """
         try:
+            # "classes" is a list of names; anything else raises TypeError here, reported as malformed
+            classes = tuple(str(c) for c in cast("Iterable[object]", data["classes"]))
             return cls(**{k: np.asarray(data[k], dtype=np.float64) for k in ("mean", "scale", "w1", "b1", "w2", "b2")},
-                       classes=tuple(str(c) for c in data["classes"]))  # type: ignore[attr-defined]
+                       classes=classes)
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"malformed MLP model: {exc}") from None
 
@@ -330,7 +335,7 @@ class MlpModel:
 # fitting
 
 
-def _orthonormal(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _orthonormal(axis: FloatArray) -> tuple[FloatArray, FloatArray]:
     a = axis / np.linalg.norm(axis)
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     u = np.cross(a, helper)
@@ -338,7 +343,7 @@ def _orthonormal(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(a, u)
 
 
-def fit_plane(points: np.ndarray, threshold: float, seed: int = 0, iterations: int = 200) -> PlaneModel:
+def fit_plane(points: ArrayLike, threshold: float, seed: int = 0, iterations: int = 200) -> PlaneModel:
     """RANSAC plane (3-point hypotheses, seeded) refined by least squares on the inliers (PCA).
 
     Args:
@@ -377,8 +382,8 @@ LM_MAX_POINTS = 800
 
 
 def _trimmed_lm(
-    residual_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], x0: np.ndarray, pts: np.ndarray, trim: float
-) -> tuple[np.ndarray, np.ndarray]:
+    residual_fn: Callable[[FloatArray, FloatArray], FloatArray], x0: FloatArray, pts: FloatArray, trim: float
+) -> tuple[FloatArray, FloatArray]:
     """LM fit, drop outliers (> trim × median |r| and > 2 mm), refit; returns (params, inlier mask).
 
     At most `LM_MAX_POINTS` evenly strided points enter each LM solve (the fit is over-determined by
@@ -399,11 +404,12 @@ def _trimmed_lm(
     return x, keep
 
 
-def _sphere_residual(x: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(pts - x[:3], axis=1) - x[3]
+def _sphere_residual(x: FloatArray, pts: FloatArray) -> FloatArray:
+    r: FloatArray = np.linalg.norm(pts - x[:3], axis=1) - x[3]
+    return r
 
 
-def fit_sphere(points: np.ndarray, trim: float = 3.0) -> SphereModel:
+def fit_sphere(points: ArrayLike, trim: float = 3.0) -> SphereModel:
     """Sphere by algebraic least squares, refined by Levenberg–Marquardt on the radial residual.
 
     Args:
@@ -426,15 +432,15 @@ def fit_sphere(points: np.ndarray, trim: float = 3.0) -> SphereModel:
                        inliers=np.flatnonzero(keep))
 
 
-def _cylinder_params_to_axis(x: np.ndarray, base_point: np.ndarray, u: np.ndarray, v: np.ndarray,
-                             a0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _cylinder_params_to_axis(x: FloatArray, base_point: FloatArray, u: FloatArray, v: FloatArray,
+                             a0: FloatArray) -> tuple[FloatArray, FloatArray]:
     axis = a0 + x[0] * u + x[1] * v
     axis = axis / np.linalg.norm(axis)
     point = base_point + x[2] * u + x[3] * v
     return point, axis
 
 
-def fit_cylinder(points: np.ndarray, axis0: np.ndarray, trim: float = 3.0) -> CylinderModel:
+def fit_cylinder(points: ArrayLike, axis0: ArrayLike, trim: float = 3.0) -> CylinderModel:
     """Cylinder by Levenberg–Marquardt from an initial axis direction.
 
     The initial axis point and radius come from an algebraic circle fit of the points projected onto the
@@ -463,11 +469,12 @@ def fit_cylinder(points: np.ndarray, axis0: np.ndarray, trim: float = 3.0) -> Cy
     r0 = float(np.sqrt(max(sol[2] + c2 @ c2, 1e-12)))
     base = centroid + c2[0] * u + c2[1] * v
 
-    def residual(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def residual(x: FloatArray, p: FloatArray) -> FloatArray:
         point, axis = _cylinder_params_to_axis(x, base, u, v, a0)
         d = p - point
         radial = d - np.outer(d @ axis, axis)
-        return np.linalg.norm(radial, axis=1) - x[4]
+        r: FloatArray = np.linalg.norm(radial, axis=1) - x[4]
+        return r
 
     x, keep = _trimmed_lm(residual, np.array([0.0, 0.0, 0.0, 0.0, r0]), pts, trim)
     point, axis = _cylinder_params_to_axis(x, base, u, v, a0)
@@ -476,7 +483,7 @@ def fit_cylinder(points: np.ndarray, axis0: np.ndarray, trim: float = 3.0) -> Cy
                          inliers=np.flatnonzero(keep))
 
 
-def fit_box(points: np.ndarray, up: np.ndarray, table_d: float) -> BoxModel:
+def fit_box(points: ArrayLike, up: FloatArray, table_d: float) -> BoxModel:
     """Box from the principal axes of its footprint: the minimum-area rectangle of the points projected
     on the table plane gives the two horizontal axes and sizes; the height is the highest point above the
     table.
@@ -508,7 +515,7 @@ def fit_box(points: np.ndarray, up: np.ndarray, table_d: float) -> BoxModel:
 
 
 def detect_hollow(
-    points: np.ndarray, normals: np.ndarray, cyl: CylinderModel, cfg: PrimitiveConfig
+    points: FloatArray, normals: FloatArray, cyl: CylinderModel, cfg: PrimitiveConfig
 ) -> tuple[bool, float]:
     """An open (hollow) upright cylinder shows its inner wall: side points whose normal, oriented toward
     the viewpoint, points toward the axis.
@@ -528,8 +535,8 @@ def detect_hollow(
     return frac >= cfg.hollow_min_inner, frac
 
 
-def detect_handle(points: np.ndarray, cyl: CylinderModel, height_range: tuple[float, float], up: np.ndarray,
-                  cfg: PrimitiveConfig) -> tuple[bool, np.ndarray]:
+def detect_handle(points: FloatArray, cyl: CylinderModel, height_range: tuple[float, float], up: FloatArray,
+                  cfg: PrimitiveConfig) -> tuple[bool, FloatArray]:
     """A handle is a protrusion: the largest cluster of points farther than radius + margin from the axis,
     within the cylinder's height, holding at least `handle_min_fraction` of the points.
 
@@ -570,14 +577,24 @@ def detect_handle(points: np.ndarray, cyl: CylinderModel, height_range: tuple[fl
 # the whole object
 
 
+class _Common(TypedDict):
+    """The `ObjectModel` fields every primitive fills the same way."""
+
+    up: FloatArray
+    delta: float
+    probabilities: tuple[float, ...]
+    n_points: int
+    classifier: str
+
+
 def model_object(
-    points: np.ndarray,
-    plane: np.ndarray,
+    points: ArrayLike,
+    plane: FloatArray,
     cfg: PrimitiveConfig,
     *,
-    viewpoint: np.ndarray | None = None,
+    viewpoint: ArrayLike | None = None,
     mlp: MlpModel | None = None,
-) -> tuple[ObjectModel, np.ndarray]:
+) -> tuple[ObjectModel, FloatArray]:
     """Classify and fit one object cluster.
 
     Args:
@@ -615,7 +632,8 @@ def model_object(
         primitive = classify_delta(delta, cfg)
         probs = {c: float(c == primitive) for c in PRIMITIVE_CLASSES}
     prob_t = tuple(probs.get(c, 0.0) for c in PRIMITIVE_CLASSES)
-    common = {"up": up, "delta": delta, "probabilities": prob_t, "n_points": len(pts), "classifier": cfg.classifier}
+    common: _Common = {"up": up, "delta": delta, "probabilities": prob_t, "n_points": len(pts),
+                       "classifier": cfg.classifier}
     if primitive == "sphere":
         sph = fit_sphere(pts, cfg.lm_trim)
         return ObjectModel(primitive="sphere", center=sph.center, radius=sph.radius, rms=sph.rms, **common), feats
@@ -636,10 +654,10 @@ def model_object(
         side = good & (np.abs(normals @ axis0) < 0.7)
         use = pts[side] if side.sum() >= 20 else pts
         try:
-            cyl = fit_cylinder(use, axis0, cfg.lm_trim)
+            fit = fit_cylinder(use, axis0, cfg.lm_trim)
         except ValueError:
             continue
-        fits.append(cyl)
+        fits.append(fit)
     if not fits:
         raise ValueError("cylinder fit failed")
     upright_fit = fits[0]
@@ -662,7 +680,7 @@ def model_object(
     if orientation == "upright":
         # the bottom stands on the table; the top is the highest point along the axis
         top = float(np.percentile(along, 99.5))
-        base_along = float(-(cyl.point @ up + table_d) / max(axis @ up, 1e-6))
+        base_along = float(-(cyl.point @ up + table_d) / max(float(axis @ up), 1e-6))
         lo, hi = base_along, top
     else:
         lo, hi = float(np.percentile(along, 0.5)), float(np.percentile(along, 99.5))

@@ -10,9 +10,7 @@ right (99.6 %).
 
 from __future__ import annotations
 
-from typing import Any
-
-MODEL: dict[str, Any] = {
+MODEL: dict[str, list[str] | list[float] | list[list[float]]] = {
     "classes": ["box", "cylinder", "sphere"],
     "mean": [0.0164492479, 0.0023333984, 0.0295834468, 0.0029097266, 0.0061784268, 0.0361041938, 0.0401238569,
         0.0217993362, 0.0002647579, 0.000570853, 0.0453099311, 0.3125022672, 0.0083186551, 0.0450719104, 0.2265908566,
