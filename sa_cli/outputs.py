@@ -17,7 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from sa_cli import __version__
-from sa_cli.errors import OutputExistsError
+from sa_cli.errors import OutputExistsError, SaError, SchemaError
+
+PARQUET_SUFFIXES = (".parquet", ".pq")
 
 
 def check_writable(path: str | Path, force: bool) -> Path:
@@ -143,6 +145,31 @@ def write_table(df: Any, path: str | Path, force: bool = False) -> Path:
         else:
             raise ValueError(f"unsupported table suffix {path.suffix!r}")
     return path
+
+
+def read_table(path: str | Path, *, error: type[SaError] = SchemaError, what: str = "table",
+               **csv_options: Any) -> Any:
+    """Read a table written by `write_table` (or by the user) into a pandas DataFrame, by the suffix of `path`.
+
+    ``.parquet``/``.pq`` is Parquet, ``.tsv`` tab-separated, anything else CSV; `csv_options` go to
+    `pandas.read_csv` (``dtype=``, ``keep_default_na=``, ``skiprows=``).
+
+    Raises:
+        `error` (SchemaError by default), one line naming the file, ``cannot read <what>: <why>``: the
+        file is not there (``file not found``), is a folder, or the reader's first line.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"cannot read {what}: {'file not found' if not path.exists() else 'a folder, not a file'}", path)
+    try:
+        if path.suffix in PARQUET_SUFFIXES:
+            return pd.read_parquet(path)
+        return pd.read_csv(path, **({"sep": "\t"} if path.suffix == ".tsv" else {}), **csv_options)
+    except Exception as exc:  # pandas' and pyarrow's errors for a damaged or foreign file
+        text = str(exc).strip()
+        raise error(f"cannot read {what}: {text.splitlines()[0] if text else type(exc).__name__}", path) from None
 
 
 def to_jsonable(obj: Any) -> Any:

@@ -18,12 +18,21 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 from sa_cli.errors import ConfigError
 
 T = TypeVar("T")
 R = TypeVar("R")
+
+
+class Progress(Protocol):
+    """The one progress callback of batch functions (``on_progress=``, ``on_done=``): called with the number
+    of units just finished (usually 1), in completion order. A rich bar's advance is one
+    (`sa_cli.commands._common.progress_callback`); a library caller may pass any ``f(n)``.
+    """
+
+    def __call__(self, n: int, /) -> None: ...
 
 EXECUTORS = ("process", "dask")
 
@@ -81,7 +90,7 @@ def map_ordered(
     items: Sequence[T],
     ex: ExecutorConfig | None = None,
     *,
-    on_done: Callable[[int], Any] | None = None,
+    on_done: Progress | None = None,
     mp_context: Any = None,
 ) -> list[R]:
     """``[func(item) for item in items]``, run by `ex`, results in item order.
@@ -146,7 +155,7 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
 
 
 def _map_dask(func: Callable[[T], R], items: list[T], ex: ExecutorConfig,
-              on_done: Callable[[int], Any] | None) -> list[R]:
+              on_done: Progress | None) -> list[R]:
     try:
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed

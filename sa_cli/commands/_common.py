@@ -130,6 +130,7 @@ StrictOpt = Annotated[
 ]
 if TYPE_CHECKING:
     from sa_cli.parallel import ExecutorConfig
+    from sa_cli.parallel import Progress as ProgressCallback
 
 WorkersOpt = Annotated[int, typer.Option("--workers", min=1, help="Worker processes (results are identical).")]
 ExecutorOpt = Annotated[
@@ -270,8 +271,8 @@ def progress(items: Iterable[T], description: str, total: int | None = None) -> 
             bar.advance(task)
 
 
-def progress_callback(description: str, total: int) -> tuple[Progress, Any]:
-    """A started Progress and its `advance()` callable, for library functions that take `on_progress`.
+def progress_callback(description: str, total: int) -> tuple[Progress, ProgressCallback]:
+    """A rich Progress and its `advance(n=1)`, a `sa_cli.parallel.Progress` for functions that take `on_progress`.
 
     Use as::
 
@@ -286,4 +287,8 @@ def progress_callback(description: str, total: int) -> tuple[Progress, Any]:
         console=err_console, disable=bar_hidden(), transient=True,
     )
     task = bar.add_task(esc(description), total=total)
-    return bar, lambda n=1: bar.advance(task, n)
+
+    def advance(n: int = 1) -> None:
+        bar.advance(task, n)
+
+    return bar, advance

@@ -104,7 +104,7 @@ def anova(
     """
     import pandas as pd
 
-    from sa_cli.outputs import write_table
+    from sa_cli.outputs import read_table, write_table
     from sa_cli.stats.anova import anova_by
     from sa_cli.stats.posthoc import pairwise_ttests, simple_effects_ttests
 
@@ -113,7 +113,7 @@ def anova(
         raise StatsError(f"--model must be anova or mixedlm, not {model!r}")
     if posthoc not in (None, "bonferroni", "holm"):
         raise StatsError(f"--posthoc must be bonferroni or holm, not {posthoc!r}")
-    data = _read_table(table)
+    data = read_table(table, error=StatsError)
     within_cols = [w.strip() for w in within.split(",") if w.strip()]
     by_cols = [b.strip() for b in by.split(",")] if by else []
     if out is not None:
@@ -179,12 +179,3 @@ def anova(
             _print_table(rows[[*by_cols, "contrast", *at, "a", "b", "t", "df", "p_unc", "p_corr", "stars"]], str(test))
 
 
-def _read_table(path: Path) -> pd.DataFrame:
-    import pandas as pd
-
-    if not path.exists():
-        raise StatsError("file not found", path)
-    try:
-        return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
-    except Exception as exc:
-        raise StatsError(f"cannot read table: {exc}", path) from None

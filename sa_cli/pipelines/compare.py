@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import ConfigError, SchemaError
-from sa_cli.outputs import check_writable, write_manifest, write_table
+from sa_cli.outputs import check_writable, read_table, write_manifest, write_table
 
 
 @dataclass
@@ -47,11 +47,7 @@ def _read(run: Path, name: str) -> pd.DataFrame:
     path = run / name
     if not path.is_file():
         raise SchemaError(f"not a replay run directory (no {name}; write one with sa infer replay)", run)
-    try:
-        return pd.read_parquet(path)
-    except Exception as exc:  # pyarrow errors for damaged files
-        raise SchemaError(f"cannot read {name}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
-                          run) from None
+    return read_table(path, what=name)
 
 
 def _probabilistic(method: str) -> bool:

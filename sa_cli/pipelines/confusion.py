@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,7 @@ from sa_cli.algorithms.inference.config import ARGALL_COMMANDS
 from sa_cli.algorithms.inference.peers import confusion_from_prompts
 from sa_cli.errors import ConfigError, LogFormatError, SaError
 from sa_cli.outputs import write_json
+from sa_cli.parallel import Progress
 
 CONFUSION_FORMAT = "sa-confusion/1"
 
@@ -197,7 +198,7 @@ def confusion_tables(
     subjects: Sequence[str] | None = None,
     cfg: CalibrationConfig | None = None,
     force: bool = False,
-    on_progress: Callable[[int], Any] | None = None,
+    on_progress: Progress | None = None,
 ) -> ConfusionResult:
     """Estimate each subject's table from calibration recordings and write ``sa-confusion/1`` JSON.
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,9 +32,8 @@ from sa_cli.replay.trial import Trial
 from sa_cli.safe_names import safe_component
 
 if TYPE_CHECKING:
-    from sa_cli.parallel import ExecutorConfig
+    from sa_cli.parallel import ExecutorConfig, Progress
 
-Progress = Callable[[int], Any] | None
 
 
 @dataclass(frozen=True)
@@ -116,7 +115,7 @@ def replay_trial(
     every: int = 1,
     scene: Mapping[str, Any] | None = None,
     force: bool = False,
-    on_progress: Progress = None,
+    on_progress: Progress | None = None,
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Replay one trial on the arm model: FK of the recorded joints, else IK along the recorded path.
 
@@ -304,7 +303,7 @@ def replay_log(
     cfg: RobotReplayConfig | None = None,
     scene_path: str | Path | None = None,
     force: bool = False,
-    on_progress: Progress = None,
+    on_progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Replay every trial of one recording on the arm model; write steps.csv, summary.json, manifest.json.
 
@@ -387,7 +386,7 @@ def replay_logs(
     cfg: RobotReplayConfig | None = None,
     scene_path: str | Path | None = None,
     force: bool = False,
-    on_progress: Progress = None,
+    on_progress: Progress | None = None,
     ex: ExecutorConfig | None = None,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
     """`replay_log` of each recording (outputs laid out by `replay_targets`), continuing past bad ones.
@@ -583,7 +582,7 @@ def run_grasps(
     offset_m: Sequence[float] | None = None,
     select: str = "all",
     force: bool = False,
-    on_progress: Progress = None,
+    on_progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Execute every grasp of a grasps JSON `n_trials` times in the scene; write the tables.
 

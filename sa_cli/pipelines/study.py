@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,8 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import ConfigError, SaError, StatsError
-from sa_cli.parallel import ExecutorConfig, map_ordered
+from sa_cli.outputs import read_table
+from sa_cli.parallel import ExecutorConfig, Progress, map_ordered
 from sa_cli.study.metrics import MetricError, evaluate
 from sa_cli.study.segment import SegmentError, Window, assign_ids, id_text, pair_markers, recording_window
 from sa_cli.study.spec import CountMetric, DistanceMetric, FinalMetric, Study, load_study
@@ -145,7 +145,7 @@ def load_configs(study: Study) -> dict[str, dict[str, Any]] | None:
             if not isinstance(data, dict):
                 raise ConfigError("expected a JSON object keyed by trial id (or a list of records)", path)
             return {id_text(k): (v if isinstance(v, dict) else {"value": v}) for k, v in data.items()}
-        df = pd.read_csv(path)
+        df = read_table(path, error=ConfigError, what="the configuration table")
     except (OSError, ValueError) as exc:
         raise ConfigError(f"cannot read the configuration table: {exc}", path) from None
     key = study.trials.config_key
@@ -158,10 +158,7 @@ def load_configs(study: Study) -> dict[str, dict[str, Any]] | None:
 def load_windows(study: Study) -> dict[str, list[tuple[float, float, str]]]:
     """``split = "table"``: trial windows per session (relative path) from the windows CSV."""
     path = study.root / study.trials.windows
-    try:
-        df = pd.read_csv(path, dtype={"session": str, "trial_id": str})
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"trials.windows: cannot read {path}: {exc}", study.path) from None
+    df = read_table(path, error=ConfigError, what="trials.windows", dtype={"session": str, "trial_id": str})
     need = ["session", "start_s", "end_s"]
     if any(c not in df.columns for c in need):
         raise ConfigError(f"expected columns {', '.join(need)} (and optionally trial_id); found "
@@ -324,7 +321,7 @@ def read_session(args: tuple[Study, Session, dict | None, dict | None]) -> Sessi
 
 
 def study_trials(study: Study, ex: ExecutorConfig | None = None,
-                 on_done: Callable[[int], Any] | None = None) -> StudyTrials:
+                 on_done: Progress | None = None) -> StudyTrials:
     """Discover, read and segment every session of a study into the trial table.
 
     Args:
@@ -375,10 +372,8 @@ def read_questionnaire(study: Study) -> tuple[pd.DataFrame, list[tuple[str, str]
     path = study.root / q.file
     if not path.is_file():
         raise ConfigError(f"questionnaire.file: {path} not found (expected a CSV relative to the root)", study.path)
-    try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, skiprows=[1, 2] if q.format == "qualtrics" else None)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"cannot read the questionnaire: {exc}", path) from None
+    df = read_table(path, error=ConfigError, what="the questionnaire", dtype=str, keep_default_na=False,
+                    skiprows=[1, 2] if q.format == "qualtrics" else None)
     if q.format == "qualtrics" and len(df) and df.iloc[0].astype(str).str.startswith('{"ImportId"').any():
         raise ConfigError("looks like a Qualtrics export with a different number of header rows (an ImportId row "
                           "remained); expected three header rows", path)
@@ -421,7 +416,7 @@ class StudyRun:
 
 
 def analyze_study(study: Study, ex: ExecutorConfig | None = None,
-                  on_done: Callable[[int], Any] | None = None) -> StudyRun:
+                  on_done: Progress | None = None) -> StudyRun:
     """Trial table, cell aggregates, tests and questionnaire scores of a study (nothing written).
 
     Raises:
