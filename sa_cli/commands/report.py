@@ -38,6 +38,14 @@ def report(
     from sa_cli.report.html import build_report
 
     set_verbosity(quiet, verbose)
+    if not (run / "stats" / "findings.csv").exists():  # the report reads RUN only: summarize it first
+        from sa_cli.outputs import require_complete
+        from sa_cli.pipelines.summarize import summarize_run
+
+        if (run / "trials.parquet").exists():
+            require_complete(run)
+        info("report: summarizing")
+        summarize_run(run, force=force)
     res = build_report(run, out, force=force, examples=examples, workers=workers,
                        on_progress=lambda m: info(f"report: {m}"))
     for s in res.skipped:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from scipy import stats
 from sa_cli.algorithms import bmi
 from sa_cli.errors import SchemaError
 from sa_cli.outputs import check_writable, run_directory, write_json, write_manifest, write_table
+from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.replay.trial import Trial
 from sa_cli.safe_names import safe_component
 
@@ -72,18 +72,8 @@ def simulate_bmi_study(
     people = sim_bmi.draw_participants(design, seed)
     check_writable(out, force)  # refuse before simulating; run_directory checks again before publishing
     jobs = [(person, design, layout, cfg) for person in people]
-    results: list[tuple[Trial, list[Trial], list[dict[str, object]]]] = []
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for result in pool.map(_simulate_one, jobs):
-                results.append(result)
-                if on_progress:
-                    on_progress(1)
-    else:
-        for job in jobs:
-            results.append(_simulate_one(job))
-            if on_progress:
-                on_progress(1)
+    results = map_ordered(_simulate_one, jobs, ExecutorConfig(kind="process", workers=max(workers, 1)),
+                          on_done=on_progress)
     truth_rows: list[dict[str, object]] = []
     suffix = {"mcap": ".mcap", "rosbag1": ".bag", "rosbag2": ""}[fmt]
     with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete

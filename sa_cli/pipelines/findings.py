@@ -320,7 +320,7 @@ def _f8(rows: _Rows, prob: pd.DataFrame) -> None:
         rows.untested("F8", {}, "needs inference trials with and without a change of intent")
         return
     for key, part in _groups(prob, ASSIST_SCENARIO):
-        found = []
+        found: list[tuple[str, float, float, float, int]] = []
         for method, m in part.groupby("method", observed=True, sort=True):
             d = m.assign(coi=np.where(m["change_of_intent"], "change", "no_change"))
             try:

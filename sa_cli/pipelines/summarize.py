@@ -16,11 +16,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sa_cli.algorithms.inference import METHODS, InferenceConfig
 from sa_cli.config import StatsConfig, build_config
-from sa_cli.errors import SchemaError, StatsError
+from sa_cli.errors import SaError, SchemaError, StatsError
 from sa_cli.outputs import check_writable, require_complete, write_json, write_table
 from sa_cli.pipelines.findings import ALPHA, CLAIMS, FINDING_COLUMNS, check_findings, omnibus_p
 from sa_cli.pipelines.fit_beta import compare_test
+from sa_cli.replay.load import load_trials
+from sa_cli.report.rundir import copy_inputs, has_examples, own_other_columns, pick_example_ids, write_examples
 from sa_cli.stats.metrics import (
     CONFIDENCE_THRESHOLD,
     N_BINS,
@@ -160,11 +163,11 @@ def summarize_run(
     scfg = stats_config or build_config(StatsConfig, section="stats", path=config_path)
     if threshold is None:
         threshold = _run_threshold(run)
-    stages = {"inference_stages": scfg.inference_stages, "beta_stage": scfg.beta_stage}
+    flags = {name: bool(m.probabilistic) for name, m in METHODS.items()}  # which methods have a log-loss
 
     say("metrics")
-    tm = trial_metrics(trials, predictions, threshold, **stages)
-    bm = binned_metrics(trials, predictions, n_bins, threshold, **stages)
+    tm = trial_metrics(trials, predictions, threshold, scfg.inference_stages, scfg.beta_stage, flags)
+    bm = binned_metrics(trials, predictions, n_bins, threshold, scfg.inference_stages, scfg.beta_stage, flags)
     sm = subject_means(tm, scfg.inference_stages, SCENARIO, scfg.beta_stage)
     am = assistance_means(trials, exclude_stages=(scfg.beta_stage,))
     metrics = {"trial_metrics": tm, "binned_metrics": bm, "subject_means": sm, "assistance_means": am}
@@ -234,7 +237,40 @@ def summarize_run(
         "stats": {"inference_stages": list(scfg.inference_stages), "beta_stage": scfg.beta_stage},
         "failures": res.failures, "findings": json.loads(res.findings.to_json(orient="records")),
     }, force=True)
+    # the report reads only RUN: the input tables read from elsewhere are copied in, and a run made before
+    # the example trajectories were stored gets them from its recordings (while they are readable)
+    curves_path = betas_path.with_name(f"{betas_path.stem}_curves.csv") if betas_path is not None else None
+    for key, path in copy_inputs(run, {"likert": likert_path, "betas": betas_path, "betas_curves": curves_path,
+                                       "betas_compare": compare_path}, force=True).items():
+        res.tables[f"inputs/{key}"] = path
+    if not has_examples(run):
+        _store_examples(run, trials, res.failures)
     return res
+
+
+def _store_examples(run: Path, trials: pd.DataFrame, failures: list[str]) -> None:
+    """RUN/examples of a run made before they were stored, from its recordings (``trials.parquet`` source)."""
+    rate = _run_rate(run)
+    found = []
+    for tid in pick_example_ids(trials):
+        source = str(trials.loc[trials["trial_id"] == tid, "source"].iloc[0]) if "source" in trials else ""
+        path = Path(source)
+        if source and not path.is_absolute() and not path.exists():
+            path = run / source
+        try:
+            found += [t for t in load_trials(path, rate=rate) if t.trial_id == tid]
+        except (SaError, OSError) as exc:
+            failures.append(f"example trial {tid}: recording {source!r} not readable ({exc})")
+    if found:
+        write_examples(run, found, force=True)
+
+
+def _run_rate(run: Path) -> float:
+    """The analysis rate (Hz) the run was replayed at (its manifest), else the default."""
+    try:
+        return float(json.loads((run / "manifest.json").read_text())["rate"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return float(InferenceConfig().rate)
 
 
 def _run_threshold(run: Path) -> float:
@@ -325,11 +361,5 @@ def _front(df: pd.DataFrame) -> pd.DataFrame:
     return df[first + [c for c in df.columns if c not in first]]
 
 
-def _own_other_columns(bc: pd.DataFrame) -> tuple[str, str]:
-    """The own-β* and ¬β* log-loss columns of betas_compare.csv (names vary across versions)."""
-    own = next((c for c in ("logloss_own", "own_logloss", "logloss_beta_star", "logloss") if c in bc.columns), None)
-    other = next((c for c in ("logloss_other", "other_logloss", "logloss_not_beta_star", "logloss_others",
-                              "logloss_not_own") if c in bc.columns), None)
-    if own is None or other is None:
-        raise SchemaError(f"betas_compare.csv: cannot find own/other log-loss columns in {list(bc.columns)}")
-    return own, other
+#: The own-β* and ¬β* columns of betas_compare.csv (now `sa_cli.report.rundir.own_other_columns`).
+_own_other_columns = own_other_columns

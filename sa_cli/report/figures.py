@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from sa_cli.algorithms.inference import METHODS
 from sa_cli.outputs import atomic_path
 from sa_cli.stats.metrics import is_probabilistic
 
@@ -99,7 +100,8 @@ def _coi_rows(binned: pd.DataFrame) -> list[bool | None]:
     """The change-of-intent rows of Fig 6.6/6.7 (no change, change), or one row without the column."""
     if "change_of_intent" not in binned.columns or binned.empty:
         return [None]
-    return sorted({bool(v) for v in binned["change_of_intent"]})
+    rows: list[bool | None] = [*sorted({bool(v) for v in binned["change_of_intent"]})]
+    return rows
 
 
 def _curve_figure(binned: pd.DataFrame, value: str, ylabel: str, title: str,
@@ -166,8 +168,9 @@ def fig_logloss_curve(binned: pd.DataFrame) -> Figure:
     Returns:
         One panel per group × interface, one line (± SE) per probabilistic method (Amnesic has none).
     """
+    flags = {name: bool(m.probabilistic) for name, m in METHODS.items()}
     methods = [m for m in binned["method"].unique()
-               if is_probabilistic(m, binned.loc[binned["method"] == m, "mean_logloss"])]
+               if is_probabilistic(m, binned.loc[binned["method"] == m, "mean_logloss"], flags)]
     return _curve_figure(binned, "mean_logloss", "log-loss (nats)", "Fig 6.7 — log-loss over the trajectory",
                          methods=methods)
 

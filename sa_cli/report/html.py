@@ -10,16 +10,20 @@ from __future__ import annotations
 import base64
 import html
 import json
+import multiprocessing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 
-from sa_cli.errors import SaError
+from sa_cli.errors import SaError, SchemaError
 from sa_cli.outputs import check_writable, require_complete, write_text
+from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.report import figures as F
+from sa_cli.report.rundir import has_examples, input_table, own_other_columns, pick_example_ids, read_example
 from sa_cli.stats.metrics import CONFIDENCE_THRESHOLD
 
 #: Figure stem → caption.
@@ -64,9 +68,10 @@ def build_report(
     workers: int = 1,
     on_progress: Callable[[str], None] | None = None,
 ) -> ReportResult:
-    """Draw every figure the run supports and write ``report.html``.
+    """Draw every figure the run supports and write ``report.html``, reading only the run directory.
 
-    Runs :func:`sa_cli.pipelines.summarize.summarize_run` first when RUN/stats/findings.csv is missing.
+    The statistics (RUN/metrics, RUN/stats, RUN/inputs) come from `sa stats summarize RUN`
+    (`sa report` runs it first when they are missing); the example trials from RUN/examples.
 
     Args:
         run_dir: run directory (``sa infer replay`` output).
@@ -81,7 +86,7 @@ def build_report(
 
     Raises:
         OutputExistsError: outputs exist and not ``force``.
-        SchemaError: the run directory is malformed.
+        SchemaError: the run directory is malformed or not summarized (no RUN/stats/findings.csv).
     """
     run = Path(run_dir)
     out_dir = Path(out) if out is not None else run
@@ -90,10 +95,7 @@ def build_report(
         require_complete(run)  # a run without manifest.json was interrupted: its tables may be partial
     report_path = check_writable(out_dir / "report.html", force)
     if not (run / "stats" / "findings.csv").exists():
-        from sa_cli.pipelines.summarize import summarize_run
-
-        say("summarizing")
-        summarize_run(run, force=force)
+        raise SchemaError(f"no statistics in this run: run `sa stats summarize {run}` first", run / "stats")
     fig_dir = out_dir / "figures"
     res = ReportResult(report_path)
     m = run / "metrics"
@@ -129,9 +131,7 @@ def build_report(
         emit("fig6_8_logloss_bars", F.fig_logloss_bars, sm, stats.get("inference_posthoc"))
     compare = _find_compare(run)
     if compare is not None:
-        from sa_cli.pipelines.summarize import _own_other_columns
-
-        emit("fig6_9_beta_compare", F.fig_beta_compare, compare, *_own_other_columns(compare))
+        emit("fig6_9_beta_compare", F.fig_beta_compare, compare, *own_other_columns(compare))
     else:
         res.skipped.append("fig6_9_beta_compare: no betas_compare.csv (run `sa fit-beta --compare`)")
     curves = _beta_curves_task(run)
@@ -144,22 +144,29 @@ def build_report(
         emit("fig6_11_likert", F.fig_likert, likert)
     else:
         res.skipped.append("fig6_11_likert: no likert.csv")
-    pool, futures = None, []
-    if workers > 1 and len(tasks) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-        futures = [pool.submit(_render, fig_dir, name, func, args) for name, func, args in tasks]
-    try:
-        say("example trials")
-        example_html = _examples(run, trials, examples, fig_dir, res, figs)
-        done = [f.result() for f in futures] if pool is not None else [
-            _render(fig_dir, name, func, args) for name, func, args in tasks]
-    finally:
-        if pool is not None:
-            pool.shutdown()
-    for name, paths, error in done:  # in task order: deterministic
+    say("example trials")
+    picked = _example_tasks(run, trials, examples)
+    example_jobs = [job for _tid, jobs, _note in picked for job in jobs]
+    jobs = [(fig_dir, name, func, args) for name, func, args in [*example_jobs, *tasks]]
+    # spawned workers (not forked from a process that may hold threads); one process for a single figure
+    done = map_ordered(_render_job, jobs, ExecutorConfig(kind="process", workers=workers if len(tasks) > 1 else 1),
+                       mp_context=multiprocessing.get_context("spawn"))
+    example_html = []
+    k = 0
+    for tid, trial_jobs, note in picked:  # per example trial: its figures, then why one was not drawn
+        names = []
+        for name, paths, error in done[k:k + len(trial_jobs)]:
+            if error:
+                res.skipped.append(error)
+            elif paths:
+                res.figures += paths
+                figs[name] = _png_b64(fig_dir / f"{name}.png")
+                names.append(name)
+        k += len(trial_jobs)
+        if note:
+            res.skipped.append(note)
+        example_html.append((tid, names))
+    for name, paths, error in done[k:]:  # in task order: deterministic
         if error:
             res.skipped.append(error)
         elif paths:
@@ -301,69 +308,37 @@ def _read_csv(path: Path) -> pd.DataFrame | None:
 
 
 def _find_compare(run: Path) -> pd.DataFrame | None:
-    import contextlib
-
-    summary = run / "stats" / "summary.json"
-    cands = []
-    if summary.exists():
-        with contextlib.suppress(ValueError):
-            inp = json.loads(summary.read_text()).get("inputs", {})
-            if inp.get("betas_compare"):
-                cands.append(Path(inp["betas_compare"]))
-    cands.append(run / "betas_compare.csv")
-    for c in cands:
-        if c.exists():
-            return pd.read_csv(c)
-    return None
+    """RUN's betas_compare table (RUN/inputs, copied there by `sa stats summarize`, or RUN/betas_compare.csv)."""
+    path = input_table(run, "betas_compare")
+    return pd.read_csv(path) if path is not None else None
 
 
 def _find_likert(run: Path) -> pd.DataFrame | None:
-    import contextlib
-
-    summary = run / "stats" / "summary.json"
-    cands = []
-    if summary.exists():
-        with contextlib.suppress(ValueError):
-            inp = json.loads(summary.read_text()).get("inputs", {})
-            if inp.get("likert"):
-                cands.append(Path(inp["likert"]))
-    cands.append(run / "likert.csv")
-    for c in cands:
-        if c.exists():
-            from sa_cli.stats.metrics import assistance_label
-
-            lk = pd.read_csv(c)
-            lk["assistance"] = assistance_label(lk.get("stage", pd.Series("", index=lk.index)), lk["assistance"])
-            return lk
-    return None
-
-
-def _summary_input(run: Path, key: str) -> Path | None:
-    summary = run / "stats" / "summary.json"
-    if not summary.exists():
+    """RUN's Likert answers (RUN/inputs or RUN/likert.csv), with the assistance labels of the statistics."""
+    path = input_table(run, "likert")
+    if path is None:
         return None
-    try:
-        value = json.loads(summary.read_text()).get("inputs", {}).get(key)
-    except ValueError:
-        return None
-    return Path(value) if value else None
+    from sa_cli.stats.metrics import assistance_label
+
+    lk = pd.read_csv(path)
+    lk["assistance"] = assistance_label(lk.get("stage", pd.Series("", index=lk.index)), lk["assistance"])
+    return lk
 
 
 def _beta_curves_task(run: Path) -> tuple[Callable[..., object], pd.DataFrame, pd.DataFrame | None] | None:
-    """The fit-beta helper's log-loss-over-β figure (`sa_cli.report.beta_curves`) and its tables, if found."""
-    try:
-        from sa_cli.report.beta_curves import plot_beta_curves
-    except ImportError:
+    """The fit-beta helper's log-loss-over-β figure (`sa_cli.report.beta_curves`) and its tables in RUN, if any."""
+    from sa_cli.report.beta_curves import plot_beta_curves
+
+    table = input_table(run, "betas_curves")
+    if table is None:
         return None
-    betas_path = _summary_input(run, "betas") or run / "betas.csv"
-    table = betas_path.with_name(f"{betas_path.stem}_curves.csv")
-    if not table.exists():
-        return None
-    betas = pd.read_csv(betas_path) if betas_path.exists() else None
+    betas_path = input_table(run, "betas")
+    betas = pd.read_csv(betas_path) if betas_path is not None else None
     return plot_beta_curves, pd.read_csv(table), betas
 
 
-def _render(fig_dir: Path, name: str, func: Callable[..., object], args: tuple) -> tuple[str, list[Path], str]:
+def _render(fig_dir: Path, name: str, func: Callable[..., object], args: tuple[object, ...]
+            ) -> tuple[str, list[Path], str]:
     """Build one figure and write its PNG and SVG (runs in a worker process when ``workers`` > 1)."""
     try:
         fig = func(*args)
@@ -371,71 +346,50 @@ def _render(fig_dir: Path, name: str, func: Callable[..., object], args: tuple) 
         return name, [], f"{name}: {exc}"
     if fig is None:
         return name, [], ""
+    assert isinstance(fig, Figure)
     return name, F.save_figure(fig, fig_dir, name, force=True), ""
 
 
-def _examples(run: Path, trials: pd.DataFrame, n: int, fig_dir: Path, res: ReportResult,
-              figs: dict[str, str]) -> list[tuple[str, list[str]]]:
-    """Belief traces (and 3-D paths when the recording can be read) for a few example trials."""
+def _render_job(job: tuple[Path, str, Callable[..., object], tuple[object, ...]]) -> tuple[str, list[Path], str]:
+    """:func:`_render` of one ``(fig_dir, name, func, args)`` (the item of `map_ordered`)."""
+    return _render(*job)
+
+
+Task = tuple[str, Callable[..., object], tuple[object, ...]]
+
+
+def _example_tasks(run: Path, trials: pd.DataFrame, n: int) -> list[tuple[str, list[Task], str]]:
+    """Per example trial (:func:`pick_example_ids`): its figure tasks — belief traces (with the control-mode
+    bands and goal changes of RUN/examples) and the 3-D path — and a note when RUN/examples lacks it."""
     beliefs_path, preds_path = run / "beliefs.parquet", run / "predictions.parquet"
     if n <= 0 or not beliefs_path.exists():
         return []
-    shared = trials[trials["stage"] != "training"]
-    picks = []
-    for coi in (True, False):
-        hit = shared[shared["change_of_intent"] == coi]
-        if len(hit):
-            picks.append(hit.iloc[0]["trial_id"])
-    picks = picks[:n]
+    picks = pick_example_ids(trials, n)
     import pyarrow.dataset as ds
 
     filt = ds.field("trial_id").isin(picks)
     beliefs = ds.dataset(beliefs_path).to_table(filter=filt).to_pandas()
     preds = ds.dataset(preds_path).to_table(filter=filt).to_pandas()
+    stored = has_examples(run)
     out = []
     for tid in picks:
-        row = trials[trials["trial_id"] == tid].iloc[0]
-        trial = _load_trial(run, str(row.get("source", "")), tid)
-        mode = (trial.t, trial.mode) if trial is not None else None
-        changes = [gc.t for gc in trial.goal_changes] if trial is not None else []
-        names = []
+        ex = read_example(run, tid) if stored else None
+        mode = (ex.t, ex.mode) if ex is not None else None
+        changes = list(ex.goal_change_t) if ex is not None else []
         safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in str(tid))
-        name = f"trial_{safe}_beliefs"
-        try:
-            fig = F.fig_belief_trace(tid, beliefs, preds, mode, changes)
-            res.figures += F.save_figure(fig, fig_dir, name, force=True)
-            figs[name] = _png_b64(fig_dir / f"{name}.png")
-            names.append(name)
-        except (KeyError, ValueError) as exc:
-            res.skipped.append(f"{name}: {exc}")
-        if trial is not None:
-            name = f"trial_{safe}_path3d"
-            fig = F.fig_path_3d(trial.x, trial.goals, trial.goal_names, f"trial {tid}", int(trial.true_goal[-1]))
-            res.figures += F.save_figure(fig, fig_dir, name, force=True)
-            figs[name] = _png_b64(fig_dir / f"{name}.png")
-            names.append(name)
+        jobs: list[Task] = [(f"trial_{safe}_beliefs", F.fig_belief_trace, (tid, beliefs, preds, mode, changes))]
+        note = ""
+        if ex is not None:
+            jobs.append((f"trial_{safe}_path3d", F.fig_path_3d,
+                         (ex.x, ex.goals, ex.goal_names, f"trial {tid}", int(ex.true_goal[-1]))))
+        elif stored:
+            note = f"trial {tid} 3-D path and mode bands: not in RUN/examples"
         else:
-            res.skipped.append(f"trial {tid} 3-D path and mode bands: recording {row.get('source', '')!r} not readable")
-        out.append((tid, names))
+            note = (f"trial {tid} 3-D path and mode bands: this run has no RUN/examples (made before the example "
+                    f"trajectories were stored); `sa stats summarize {run} --force` stores them while the "
+                    "recordings are readable")
+        out.append((tid, jobs, note))
     return out
-
-
-def _load_trial(run: Path, source: str, trial_id: str):
-    """The `Trial` of a recording (for paths and modes), or None when it cannot be read."""
-    if not source:
-        return None
-    path = Path(source)
-    if not path.is_absolute() and not path.exists():
-        path = run / source
-    if not path.exists():
-        return None
-    try:
-        from sa_cli.replay import load_trials  # type: ignore[attr-defined]
-
-        found = [t for t in load_trials(path) if t.trial_id == trial_id]
-        return found[0] if found else None
-    except (ImportError, AttributeError, SaError, OSError):
-        return None
 
 
 def _png_b64(path: Path) -> str:

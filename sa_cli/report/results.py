@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import base64
 import html
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,7 +86,7 @@ def apa_anova(row: Mapping[str, Any], alpha: float = 0.05) -> str:
     if _finite(row.get("eps")) and float(row["df1"]) > 1:
         line += f", GG ε = {fmt_unit(row['eps'])}"
         sph = row.get("sphericity_p")
-        if not _finite(sph) or float(sph) < alpha:
+        if sph is None or not _finite(sph) or float(sph) < alpha:
             why = "sphericity undefined" if not _finite(sph) else \
                 f"Mauchly W = {fmt_unit(row['sphericity_W'])}, {fmt_p(sph)}"
             line += f" ({why}; GG-corrected {fmt_p(row['p_gg'])})"
@@ -371,7 +371,8 @@ class FigureJob:
 
 def render(job: FigureJob) -> list[Path]:
     """Draw and save one :class:`FigureJob` (PNG first); returns the paths written."""
-    fig = {"within": fig_within, "blocks": fig_blocks, "likert": fig_likert}[job.kind](*job.args)
+    draw: dict[str, Callable[..., Figure]] = {"within": fig_within, "blocks": fig_blocks, "likert": fig_likert}
+    fig = draw[job.kind](*job.args)
     return save_figure(fig, job.fig_dir, job.stem, force=True, formats=job.formats)
 
 

@@ -39,6 +39,7 @@ import numpy as np
 import pandas as pd
 import scipy.stats
 
+from sa_cli.data import FloatArray
 from sa_cli.errors import StatsError
 
 #: Columns of every ANOVA table returned here (one row per effect).
@@ -59,18 +60,19 @@ class StatsWarning(UserWarning):
 # sphericity
 
 
-def _orthonormal_contrasts(k: int) -> np.ndarray:
+def _orthonormal_contrasts(k: int) -> FloatArray:
     """(k, k-1) orthonormal contrasts (orthogonal to the grand mean)."""
     q, _ = np.linalg.qr(np.column_stack([np.ones(k), np.eye(k)[:, :-1]]))
-    return q[:, 1:]
+    contrasts: FloatArray = q[:, 1:]
+    return contrasts
 
 
-def _contrast_cov(wide: pd.DataFrame) -> np.ndarray:
+def _contrast_cov(wide: pd.DataFrame) -> FloatArray:
     """Covariance of orthonormal contrasts of a wide table (one column per cell).
 
     A two-level column MultiIndex gives the interaction contrasts (Kronecker product of factors).
     """
-    cov = wide.cov().to_numpy()
+    cov = wide.cov().to_numpy(np.float64)
     cols = wide.columns
     n_levels = cols.nlevels if isinstance(cols, pd.MultiIndex) else 1
     contrasts = np.ones((len(cols), 1))
@@ -81,10 +83,11 @@ def _contrast_cov(wide: pd.DataFrame) -> np.ndarray:
         if k > 1:
             c_fac = _orthonormal_contrasts(k)[codes]
             contrasts = (contrasts[:, :, None] * c_fac[:, None, :]).reshape(len(cols), -1)
-    return contrasts.T @ cov @ contrasts
+    out: FloatArray = contrasts.T @ cov @ contrasts
+    return out
 
 
-def gg_epsilon(m: np.ndarray) -> float:
+def gg_epsilon(m: FloatArray) -> float:
     """Greenhouse–Geisser ε from the (d, d) contrast covariance; 1 when d = 1.
 
     Args:
@@ -122,7 +125,7 @@ def hf_epsilon(gg: float, d: int, df_resid: float) -> float:
     return float(min(((df_resid + 1) * d * gg - 2) / den, 1.0))
 
 
-def mauchly(m: np.ndarray, df_resid: float, k: int) -> tuple[float, float]:
+def mauchly(m: FloatArray, df_resid: float, k: int) -> tuple[float, float]:
     """Mauchly's test of sphericity (R ``mauchly.test``), NaN/1 when d = 1.
 
     Args:
@@ -192,7 +195,7 @@ def _check(data: pd.DataFrame, columns: Sequence[str]) -> None:
 
 def _complete_cases(
     data: pd.DataFrame, dv: str, within: list[str], subject: str, between: str | None
-) -> tuple[pd.DataFrame, pd.DataFrame, list]:
+) -> tuple[pd.DataFrame, pd.DataFrame, list[object]]:
     """Cell means per subject (wide), the complete-case long table, and the removed subjects."""
     index = [subject] if between is None else [subject, between]
     if between is not None:
@@ -232,7 +235,7 @@ def _drop_empty_levels(data: pd.DataFrame, dv: str, within: list[str]) -> tuple[
     return data, empty
 
 
-def _removed_str(removed: list) -> str:
+def _removed_str(removed: Sequence[object]) -> str:
     return ",".join(map(str, removed))
 
 
@@ -332,7 +335,7 @@ def _within_anova(wide: pd.DataFrame, long: pd.DataFrame, dv: str, within: list[
     n_a, n_b = y.shape[1], y.shape[2]
     ss_a = n * n_b * float(np.sum((m_a - grand) ** 2))
     ss_as = n_b * float(np.sum((m_sa - m_s[:, None] - m_a[None, :] + grand) ** 2))
-    effects: list[tuple[str, float, float, float, float, np.ndarray]] = []
+    effects: list[tuple[str, float, float, float, float, FloatArray]] = []
     if len(within) == 1:
         ss_as = ss_total - ss_a - n_a * float(np.sum((m_s - grand) ** 2))
         effects.append((within[0], ss_a, n_a - 1, ss_as, (n_a - 1) * (n - 1), _contrast_cov(wide)))
@@ -481,7 +484,7 @@ def anova_by(
     subject: str,
     between: str | None = None,
     model: Literal["anova", "mixedlm"] = "anova",
-) -> tuple[pd.DataFrame, list[tuple[tuple, str]]]:
+) -> tuple[pd.DataFrame, list[tuple[tuple[object, ...], str]]]:
     """Run :func:`rm_anova` separately for every combination of the ``by`` columns (scenarios).
 
     Args:

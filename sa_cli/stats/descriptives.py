@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import scipy.stats
 
+from sa_cli.data import FloatArray
 from sa_cli.errors import StatsError
 
 #: Columns of :func:`describe` after the grouping columns.
@@ -24,9 +25,9 @@ def _t975(dof: int) -> float:
     return float(scipy.stats.t.ppf(0.975, dof))
 
 
-def describe_values(x: np.ndarray) -> dict[str, float]:
+def describe_values(x: FloatArray | Sequence[float]) -> dict[str, float]:
     """The :data:`DESCRIPTIVE_COLUMNS` of one sample (NaN left out); SD/CI NaN for n < 2."""
-    x = np.asarray(x, float)
+    x = np.asarray(x, np.float64)
     x = x[np.isfinite(x)]
     n = x.size
     if n == 0:

@@ -19,10 +19,11 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from sa_cli.data import BoolArray, FloatArray, IntArray
 from sa_cli.errors import ConfigError, StatsError
 
 
-def correct_ties_wrong(p: np.ndarray, true_goal: np.ndarray, goal_mask: np.ndarray | None = None) -> np.ndarray:
+def correct_ties_wrong(p: FloatArray, true_goal: IntArray, goal_mask: BoolArray | None = None) -> BoolArray:
     """Per step: p(true) strictly above every other valid goal's p (a tie for the top is wrong).
 
     Args:
@@ -33,15 +34,16 @@ def correct_ties_wrong(p: np.ndarray, true_goal: np.ndarray, goal_mask: np.ndarr
     Returns:
         (N,) bool.
     """
-    p = np.asarray(p, float)
+    pv = np.asarray(p, np.float64)
     tg = np.asarray(true_goal, np.int64)
-    mask = np.ones(p.shape, bool) if goal_mask is None else np.asarray(goal_mask, bool)
-    rows = np.arange(p.shape[0])
+    mask = np.ones(pv.shape, bool) if goal_mask is None else np.asarray(goal_mask, bool)
+    rows = np.arange(pv.shape[0])
     known = tg >= 0
-    p_true = p[rows, np.maximum(tg, 0)]
-    others = np.where(mask, p, -np.inf)
+    p_true = pv[rows, np.maximum(tg, 0)]
+    others = np.where(mask, pv, -np.inf)
     others[rows, np.maximum(tg, 0)] = -np.inf
-    return known & (p_true > others.max(axis=1, initial=-np.inf))
+    top: BoolArray = known & (p_true > others.max(axis=1, initial=-np.inf))
+    return top
 
 
 def participant_folds(subjects: Sequence[str], k: int | None = None) -> list[tuple[list[str], list[str]]]:

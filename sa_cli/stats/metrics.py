@@ -17,8 +17,8 @@ computes
 * :func:`assistance_means` — one row per subject × assistance (teleop / rbii1 / rbii2) of completion
   time and mode switches (Fig 6.10);
 
-both thin wrappers over the study analysis's :func:`sa_cli.study.analysis.aggregate_cells`, the one
-home of the subject × cell aggregation.
+both thin wrappers over :func:`sa_cli.stats.cells.aggregate_by`, the one home of the subject × cell
+aggregation (also under the study analysis's :func:`sa_cli.study.analysis.aggregate_cells`).
 
 It is also the one home of every per-trial metric definition, used by ``sa infer replay``, the
 simulator, ``sa robot counterfactual`` and the statistics alike: :func:`step_labels` (correct &
@@ -32,19 +32,21 @@ Every column is documented in docs/outputs.md.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import pandas as pd
 
-from sa_cli.algorithms.inference.base import METHODS
-from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.data import BoolArray, FloatArray, IntArray, StrArray, Trial, TrialEvent
 from sa_cli.errors import SchemaError
+from sa_cli.stats.cells import aggregate_by
 
-#: Confidence threshold of the "confident" label (C > 0.3, §6.6). Its value is the default of the
-#: ``confidence_threshold`` option of `InferenceConfig` (the one place a user sets it), read here.
-CONFIDENCE_THRESHOLD: float = InferenceConfig.__dataclass_fields__["confidence_threshold"].default
+#: Confidence threshold of the "confident" label (C > 0.3, §6.6): the default of these functions. A user sets
+#: it with the ``confidence_threshold`` option of `InferenceConfig`, whose default is this value (the stats
+#: layer does not import the algorithms; tests/test_metric_definitions.py checks that the two agree).
+CONFIDENCE_THRESHOLD: float = 0.3
 #: Number of fraction-observed bins (choice).
 N_BINS = 10
 
@@ -57,9 +59,6 @@ TRIAL_COLUMNS = [*TRIAL_KEYS, "n_steps", "duration_s", "completion_time_s", "mod
 SHARE_COLUMNS = ["pct_correct_confident", "pct_uncertain", "pct_incorrect_confident"]
 METRIC_COLUMNS = [*SHARE_COLUMNS, "mean_logloss", "time_to_stable_correct_s", "replay_time_alpha_s",
                   "completion_time_s", "mode_switches", "path_length_m", "time_assisted_s"]
-#: Registered methods whose output is not a probability (no log-loss): from each method's
-#: ``probabilistic`` flag (`sa_cli.algorithms.inference`), not a list kept here.
-NON_PROBABILISTIC = frozenset(name for name, m in METHODS.items() if not m.probabilistic)
 #: Stage of the trials β* is fitted on (`RationalityConfig.stage`); never part of the inference statistics.
 BETA_STAGE = "training"
 
@@ -68,24 +67,27 @@ BETA_STAGE = "training"
 # metric definitions (one each; used by replay, the simulator, the counterfactual and the statistics)
 
 
-def is_probabilistic(method: str, logloss: pd.Series | np.ndarray | None = None) -> bool:
+def is_probabilistic(method: str, logloss: pd.Series | FloatArray | None = None,
+                     flags: Mapping[str, bool] | None = None) -> bool:
     """Whether a method's output is a probability over goals (log-loss defined).
 
     Args:
         method: method name.
-        logloss: the method's log-loss values, consulted only for a method this version does not know
-            (a run from another tool): probabilistic when any value is finite.
+        logloss: the method's log-loss values, consulted for a method not in ``flags`` (a run from another
+            tool): probabilistic when any value is finite (`sa infer replay` writes NaN for the others).
+        flags: method → its ``probabilistic`` flag, from the caller (the registry of
+            `sa_cli.algorithms.inference`: ``{name: m.probabilistic for name, m in METHODS.items()}``).
 
     Returns:
-        The registered method's ``probabilistic`` flag, else whether ``logloss`` has a finite value.
+        ``flags[method]``, else whether ``logloss`` has a finite value.
     """
-    if method in METHODS:
-        return bool(METHODS[method].probabilistic)
+    if flags is not None and method in flags:
+        return bool(flags[method])
     return logloss is not None and bool(np.isfinite(np.asarray(logloss, dtype=float)).any())
 
 
-def step_labels(true_goal: np.ndarray, pred_goal: np.ndarray, confidence: np.ndarray,
-                threshold: float = CONFIDENCE_THRESHOLD) -> dict[str, np.ndarray]:
+def step_labels(true_goal: IntArray, pred_goal: IntArray, confidence: FloatArray,
+                threshold: float = CONFIDENCE_THRESHOLD) -> dict[str, BoolArray]:
     """The per-step labels of §6.6 / Fig 6.5 (the one definition of "correct & confident").
 
     A step is *confident* when C > ``threshold``; *correct* when g* equals the (piecewise) true goal;
@@ -110,44 +112,55 @@ def step_labels(true_goal: np.ndarray, pred_goal: np.ndarray, confidence: np.nda
             "incorrect_confident": known & ~correct & confident}
 
 
-def step_label_names(true_goal: np.ndarray, pred_goal: np.ndarray, confidence: np.ndarray,
-                     threshold: float = CONFIDENCE_THRESHOLD) -> np.ndarray:
+def step_label_names(true_goal: IntArray, pred_goal: IntArray, confidence: FloatArray,
+                     threshold: float = CONFIDENCE_THRESHOLD) -> StrArray:
     """:func:`step_labels` as one string per step: ``correct_confident``, ``uncertain``,
     ``incorrect_confident`` or ``unknown`` (true goal unknown)."""
     lab = step_labels(true_goal, pred_goal, confidence, threshold)
-    return np.where(~lab["known"], "unknown", np.where(lab["uncertain"], "uncertain", np.where(
+    names: StrArray = np.where(~lab["known"], "unknown", np.where(lab["uncertain"], "uncertain", np.where(
         lab["correct_confident"], "correct_confident", "incorrect_confident")))
+    return names
 
 
-def goal_reached_time(trial: object) -> float | None:
+class TrialLike(Protocol):
+    """What the per-trial metrics read of a trial (`sa_cli.data.Trial` has it)."""
+
+    @property
+    def t(self) -> FloatArray: ...
+
+    @property
+    def events(self) -> Sequence[TrialEvent]: ...
+
+
+def goal_reached_time(trial: TrialLike) -> float | None:
     """Seconds from the trial's first step to its first ``goal_reached`` event, or None without one."""
-    reached = [float(e.t) for e in getattr(trial, "events", ()) if e.kind == "goal_reached"]
+    reached = [float(e.t) for e in trial.events if e.kind == "goal_reached"]
     if not reached:
         return None
-    t = np.asarray(trial.t)  # type: ignore[attr-defined]
+    t = np.asarray(trial.t)
     return min(reached) - (float(t[0]) if t.size else 0.0)
 
 
-def completion_time(trial: object) -> float:
+def completion_time(trial: TrialLike) -> float:
     """Completion time (s, §6.6): from the first step to the first ``goal_reached`` event, or the trial's
     duration (first to last step) when it never reports one."""
     reached = goal_reached_time(trial)
     if reached is not None:
         return reached
-    t = np.asarray(trial.t)  # type: ignore[attr-defined]
+    t = np.asarray(trial.t)
     return float(t[-1] - t[0]) if t.size else 0.0
 
 
-def mode_switches(mode: np.ndarray) -> int:
+def mode_switches(mode: IntArray) -> int:
     """Number of mode changes between consecutive steps."""
     m = np.asarray(mode)
     return int(np.count_nonzero(np.diff(m))) if m.size > 1 else 0
 
 
-def path_length(x: np.ndarray) -> float:
+def path_length(x: FloatArray) -> float:
     """Travelled end-effector path length (m): sum of the distances between consecutive positions."""
-    x = np.asarray(x, dtype=float)
-    return float(np.linalg.norm(np.diff(x, axis=0), axis=1).sum()) if len(x) > 1 else 0.0
+    xs = np.asarray(x, dtype=float)
+    return float(np.linalg.norm(np.diff(xs, axis=0), axis=1).sum()) if len(xs) > 1 else 0.0
 
 
 def inference_mask(stage: pd.Series, inference_stages: Sequence[str] = ("teleop",),
@@ -224,7 +237,7 @@ def _shares(p: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     return out
 
 
-def _step_durations(p: pd.DataFrame) -> np.ndarray:
+def _step_durations(p: pd.DataFrame) -> FloatArray:
     """Duration of each step: time to the next step of the same trial × method (last: the median)."""
     t = p["t"].to_numpy(float)
     nxt = p.groupby(["trial_id", "method"], observed=True, sort=False)["t"].shift(-1).to_numpy(float)
@@ -255,14 +268,15 @@ def _time_to_stable_correct(p: pd.DataFrame) -> pd.Series:
     return pd.Series(value, index=index)
 
 
-def _probabilistic_column(table: pd.DataFrame) -> pd.Series:
-    flags = {m: is_probabilistic(m, part["mean_logloss"]) for m, part in table.groupby("method", observed=True)}
-    return table["method"].map(flags).astype(bool)
+def _probabilistic_column(table: pd.DataFrame, flags: Mapping[str, bool] | None) -> pd.Series:
+    found = {m: is_probabilistic(str(m), part["mean_logloss"], flags)
+             for m, part in table.groupby("method", observed=True)}
+    return table["method"].map(found).astype(bool)
 
 
 def trial_metrics(trials: pd.DataFrame, predictions: pd.DataFrame,
                   threshold: float = CONFIDENCE_THRESHOLD, inference_stages: Sequence[str] = ("teleop",),
-                  beta_stage: str = BETA_STAGE) -> pd.DataFrame:
+                  beta_stage: str = BETA_STAGE, probabilistic: Mapping[str, bool] | None = None) -> pd.DataFrame:
     """One row per trial × method (columns in docs/outputs.md, ``metrics/trial_metrics``).
 
     Args:
@@ -271,6 +285,8 @@ def trial_metrics(trials: pd.DataFrame, predictions: pd.DataFrame,
         threshold: confidence threshold of the labels.
         inference_stages / beta_stage: which trials the inference statistics use (column ``inference``,
             :func:`inference_mask`).
+        probabilistic: method → whether its output is a probability (:func:`is_probabilistic`); a method
+            not named is probabilistic when its log-loss has a finite value.
 
     Returns:
         The trial keys, ``method``, ``probabilistic``, ``inference``, ``n_steps``, ``n_known`` and
@@ -285,7 +301,7 @@ def trial_metrics(trials: pd.DataFrame, predictions: pd.DataFrame,
     out["replay_time_alpha_s"] = p.assign(w=np.where(assisted, p["dt"], 0.0)).groupby(
         keys, observed=True, sort=True)["w"].sum()
     out = out.reset_index()
-    out["probabilistic"] = _probabilistic_column(out)
+    out["probabilistic"] = _probabilistic_column(out, probabilistic)
     out.loc[~out["probabilistic"], "mean_logloss"] = np.nan
     trial_cols = [c for c in TRIAL_COLUMNS if c not in ("n_steps",)]
     merged = trials[trial_cols].merge(out, on="trial_id", how="inner", validate="one_to_many")
@@ -298,7 +314,7 @@ def trial_metrics(trials: pd.DataFrame, predictions: pd.DataFrame,
 
 def binned_metrics(trials: pd.DataFrame, predictions: pd.DataFrame, n_bins: int = N_BINS,
                    threshold: float = CONFIDENCE_THRESHOLD, inference_stages: Sequence[str] = ("teleop",),
-                   beta_stage: str = BETA_STAGE) -> pd.DataFrame:
+                   beta_stage: str = BETA_STAGE, probabilistic: Mapping[str, bool] | None = None) -> pd.DataFrame:
     """One row per trial × method × fraction-observed bin (Fig 6.6, 6.7).
 
     Args:
@@ -308,6 +324,7 @@ def binned_metrics(trials: pd.DataFrame, predictions: pd.DataFrame, n_bins: int 
         threshold: confidence threshold of the labels.
         inference_stages / beta_stage: as in :func:`trial_metrics` (column ``inference``; the figures
             draw only those trials).
+        probabilistic: as in :func:`trial_metrics`.
 
     Returns:
         Trial keys, ``method``, ``inference``, ``bin`` (0..n_bins−1), ``frac_low``, ``frac_high``,
@@ -320,7 +337,7 @@ def binned_metrics(trials: pd.DataFrame, predictions: pd.DataFrame, n_bins: int 
     out["frac_low"] = out["bin"] / n_bins
     out["frac_high"] = (out["bin"] + 1) / n_bins
     out["frac_mid"] = (out["bin"] + 0.5) / n_bins
-    out.loc[~_probabilistic_column(out), "mean_logloss"] = np.nan
+    out.loc[~_probabilistic_column(out, probabilistic), "mean_logloss"] = np.nan
     merged = trials[TRIAL_KEYS].merge(out, on="trial_id", how="inner")
     merged["inference"] = inference_mask(merged["stage"], inference_stages, beta_stage).to_numpy()
     cols = [*TRIAL_KEYS, "method", "inference", "bin", "frac_low", "frac_high", "frac_mid", "n_steps", "n_known",
@@ -344,23 +361,19 @@ def subject_means(
         beta_stage: the stage β* is fitted on.
 
     Returns:
-        ``subject``, the ``conditions``, ``method``, ``n_trials`` and the mean of every metric column: the
-        study analysis's :func:`sa_cli.study.analysis.aggregate_cells` (the one home of the cell
-        aggregation) on the inference trials, as ``metrics/subject_means`` of `sa stats summarize`.
+        ``subject``, the ``conditions``, ``method``, ``n_trials`` and the mean of every metric column
+        (:func:`sa_cli.stats.cells.aggregate_by`, the one home of the cell aggregation, as the study analysis's
+        ``aggregate_cells`` with the method within subject) on the inference trials, as
+        ``metrics/subject_means`` of `sa stats summarize`.
     """
-    # Imported here, not at module level: sa_cli.study.analysis imports sa_cli.stats, whose __init__
-    # imports this module, so a module-level import would be circular.
-    from sa_cli.study.analysis import aggregate_cells
-    from sa_cli.study.spec import DesignSpec
-
     t = trial_table[inference_mask(trial_table["stage"], inference_stages, beta_stage)]
-    return aggregate_cells(t, METRIC_COLUMNS, DesignSpec(subject="subject", within=("method",)), by=list(conditions))
+    return aggregate_by(t, METRIC_COLUMNS, ["subject", *conditions, "method"])
 
 
 HUMAN_COLUMNS = ["trial_id", "subject", "observer", "t", "frac", "true_goal", "answer", "correct", "unsure"]
 
 
-def human_inference_table(trials: Sequence) -> pd.DataFrame:
+def human_inference_table(trials: Sequence[Trial]) -> pd.DataFrame:
     """One row per `/sa/human_prediction` (observers guessing the goal, §6.5.1; Fig 6.5).
 
     Args:
@@ -370,7 +383,7 @@ def human_inference_table(trials: Sequence) -> pd.DataFrame:
         :data:`HUMAN_COLUMNS`: ``frac`` = t / duration, ``true_goal`` the name of the (piecewise) true
         goal at t, ``answer`` the observer's goal name ("" = not sure), ``correct`` and ``unsure``.
     """
-    cols: dict[str, list] = {c: [] for c in HUMAN_COLUMNS}
+    cols: dict[str, list[object]] = {c: [] for c in HUMAN_COLUMNS}
     for tr in trials:  # whole-array per trial: each prediction's step, true goal and fraction at once
         if not tr.human_predictions or tr.n_steps == 0:
             continue
@@ -418,15 +431,11 @@ def assistance_means(trials: pd.DataFrame, exclude_stages: Sequence[str] = ("tra
 
     Returns:
         ``subject``, ``group``, ``interface``, ``assistance``, ``n_trials``, ``completion_time_s``,
-        ``mode_switches``, ``path_length_m``, ``time_assisted_s``: :func:`sa_cli.study.analysis.aggregate_cells`
-        on the trials, as ``metrics/assistance_means`` of `sa stats summarize`.
+        ``mode_switches``, ``path_length_m``, ``time_assisted_s``: :func:`sa_cli.stats.cells.aggregate_by`
+        on the trials (subject, group, interface, assistance), as ``metrics/assistance_means`` of
+        `sa stats summarize`.
     """
-    # Function-level import: sa_cli.study.analysis imports sa_cli.stats (see subject_means).
-    from sa_cli.study.analysis import aggregate_cells
-    from sa_cli.study.spec import DesignSpec
-
     t = trials[~trials["stage"].isin(list(exclude_stages))].copy()
     t["assistance"] = assistance_label(t["stage"], t["assistance"])
     cols = ["completion_time_s", "mode_switches", "path_length_m", "time_assisted_s"]
-    return aggregate_cells(t, cols, DesignSpec(subject="subject", within=("assistance",)),
-                           by=["group", "interface"])
+    return aggregate_by(t, cols, ["subject", "group", "interface", "assistance"])

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 import scipy.stats
 
+from sa_cli.data import FloatArray
 from sa_cli.errors import StatsError
 
 #: Columns of :func:`pairwise_ttests`.
@@ -54,7 +55,8 @@ def stars(p: float) -> str:
     return "***" if p < 0.001 else "**" if p < 0.01 else "*" if p < 0.05 else "ns"
 
 
-def adjust_pvalues(p: Sequence[float], method: Literal["bonferroni", "holm", "none"]) -> np.ndarray:
+def adjust_pvalues(p: Sequence[float] | FloatArray | pd.Series, method: Literal["bonferroni", "holm", "none"]
+                   ) -> FloatArray:
     """Family-wise corrected p-values (NaN entries are ignored and stay NaN).
 
     Args:
@@ -67,13 +69,13 @@ def adjust_pvalues(p: Sequence[float], method: Literal["bonferroni", "holm", "no
     Raises:
         StatsError: unknown method.
     """
-    p = np.asarray(p, dtype=float)
-    out = np.full_like(p, np.nan)
-    ok = np.isfinite(p)
+    pv = np.asarray(p, dtype=np.float64)
+    out = np.full_like(pv, np.nan)
+    ok = np.isfinite(pv)
     m = int(ok.sum())
     if m == 0:
         return out
-    q = p[ok]
+    q = pv[ok]
     if method == "bonferroni":
         adj = np.minimum(q * m, 1.0)
     elif method == "holm":
@@ -89,11 +91,11 @@ def adjust_pvalues(p: Sequence[float], method: Literal["bonferroni", "holm", "no
     return out
 
 
-def corrected_table(out: pd.DataFrame, padjust: str, removed: Sequence, test: str,
-                    columns: Sequence[str]) -> pd.DataFrame:
+def corrected_table(out: pd.DataFrame, padjust: Literal["bonferroni", "holm", "none"], removed: Sequence[object],
+                    test: str, columns: Sequence[str]) -> pd.DataFrame:
     """Finish a table of pairwise rows: corrected p (``p_corr``, ``p_adjust``), stars, the subjects removed
     list-wise and the test's name, in ``columns`` order (one tail for the t-tests and the Wilcoxon tests)."""
-    out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)  # type: ignore[arg-type]
+    out["p_corr"] = adjust_pvalues(out["p_unc"], padjust)
     out["p_adjust"] = padjust
     out["stars"] = [stars(p) for p in out["p_corr"]]
     out["n_removed"] = len(removed)
@@ -102,14 +104,14 @@ def corrected_table(out: pd.DataFrame, padjust: str, removed: Sequence, test: st
     return out[list(columns)]
 
 
-def _levels(series: pd.Series) -> list:
+def _levels(series: pd.Series) -> list[object]:
     if isinstance(series.dtype, pd.CategoricalDtype):
         return [c for c in series.cat.categories if c in set(series.dropna())]
     return sorted(series.dropna().unique())
 
 
-def paired_contrast(x: np.ndarray, y: np.ndarray, contrast: str = "", a: object = "a",
-                    b: object = "b") -> dict:
+def paired_contrast(x: FloatArray, y: FloatArray, contrast: str = "", a: object = "a",
+                    b: object = "b") -> dict[str, object]:
     """Paired t-test of x − y with its effect sizes and 95 % CI (one row of :func:`pairwise_ttests`).
 
     Args:
@@ -150,7 +152,7 @@ def pairwise_ttests(
     within: str,
     subject: str,
     padjust: Literal["bonferroni", "holm", "none"] = "bonferroni",
-    pairs: Sequence[tuple] | None = None,
+    pairs: Sequence[tuple[object, object]] | None = None,
 ) -> pd.DataFrame:
     """Paired t-tests between every pair of levels of ``within`` (subject means per level).
 
@@ -191,8 +193,8 @@ def pairwise_ttests_wide(
     wide: pd.DataFrame,
     within: str,
     padjust: Literal["bonferroni", "holm", "none"] = "bonferroni",
-    pairs: Sequence[tuple] | None = None,
-    removed: Sequence | None = None,
+    pairs: Sequence[tuple[object, object]] | None = None,
+    removed: Sequence[object] | None = None,
     note: str = "",
 ) -> pd.DataFrame:
     """:func:`pairwise_ttests` on a subject × level table (one value per cell; rows with NaN are removed).

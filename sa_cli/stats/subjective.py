@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 import scipy.stats
 
+from sa_cli.data import FloatArray
 from sa_cli.errors import StatsError
 from sa_cli.stats.posthoc import _levels, adjust_pvalues, corrected_table, stars
 
@@ -46,7 +47,7 @@ WILCOXON_COLUMNS = [
 ]
 
 
-def wilcoxon_method(d: np.ndarray) -> str:
+def wilcoxon_method(d: FloatArray) -> str:
     """``exact`` for up to 50 differences without ties or zeros, else ``approx`` (as R's ``wilcox.test``).
 
     scipy's default ("auto") falls back to a permutation test with ties, which is slow (~0.5 s a call)
@@ -136,7 +137,7 @@ def likert_wilcoxon(
     return pd.DataFrame(rows, columns=WILCOXON_COLUMNS)
 
 
-def _wide_complete(data: pd.DataFrame, dv: str, within: str, subject: str) -> tuple[pd.DataFrame, list]:
+def _wide_complete(data: pd.DataFrame, dv: str, within: str, subject: str) -> tuple[pd.DataFrame, list[object]]:
     """Subject × level means of ``dv`` with every level present (listwise), and the removed subjects."""
     missing = [c for c in (dv, within, subject) if c not in data.columns]
     if missing:
@@ -149,7 +150,7 @@ def _wide_complete(data: pd.DataFrame, dv: str, within: str, subject: str) -> tu
     return complete, removed
 
 
-def wilcoxon_pair(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, str]:
+def wilcoxon_pair(x: FloatArray, y: FloatArray) -> tuple[float, float, float, str]:
     """Two-sided Wilcoxon signed-rank test of paired x, y (scipy, ties as in :data:`WILCOXON_TIES`).
 
     Fewer than two pairs is no test: NaN with note "n = 1: too few pairs" (n = 0 likewise). scipy does
@@ -208,7 +209,7 @@ def pairwise_wilcoxon(
 
 def pairwise_wilcoxon_wide(wide: pd.DataFrame, within: str,
                            padjust: Literal["bonferroni", "holm", "none"] = "bonferroni",
-                           removed: Sequence | None = None) -> pd.DataFrame:
+                           removed: Sequence[object] | None = None) -> pd.DataFrame:
     """:func:`pairwise_wilcoxon` on a subject × level table (rows with NaN are removed and named)."""
     complete = wide.dropna()
     removed = list(dict.fromkeys([*(removed or []), *(s for s in wide.index if s not in set(complete.index))]))
@@ -225,7 +226,7 @@ def pairwise_wilcoxon_wide(wide: pd.DataFrame, within: str,
                            f"Wilcoxon signed-rank, {padjust} correction; {WILCOXON_TIES}", PAIRED_WILCOXON_COLUMNS)
 
 
-def friedman(data: pd.DataFrame, dv: str, within: str, subject: str) -> dict:
+def friedman(data: pd.DataFrame, dv: str, within: str, subject: str) -> dict[str, object]:
     """Friedman's test of ``dv`` over the levels of ``within`` (subject means per level, listwise).
 
     Q = 12·Σ R_j² / (n·k·(k+1)) − 3·n·(k+1) on within-subject ranks (average ranks for ties), divided by
@@ -248,7 +249,7 @@ def friedman(data: pd.DataFrame, dv: str, within: str, subject: str) -> dict:
     return friedman_wide(complete, within, removed)
 
 
-def friedman_wide(wide: pd.DataFrame, within: str = "", removed: Sequence | None = None) -> dict:
+def friedman_wide(wide: pd.DataFrame, within: str = "", removed: Sequence[object] | None = None) -> dict[str, object]:
     """:func:`friedman` on a subject × level table (rows with NaN are removed and named)."""
     complete = wide.dropna()
     removed = list(dict.fromkeys([*(removed or []), *(s for s in wide.index if s not in set(complete.index))]))

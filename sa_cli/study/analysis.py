@@ -19,6 +19,7 @@ import pandas as pd
 
 from sa_cli.errors import StatsError
 from sa_cli.stats.anova import StatsWarning, anova_by, rm_anova
+from sa_cli.stats.cells import aggregate_by
 from sa_cli.stats.descriptives import describe_values
 from sa_cli.stats.posthoc import pairwise_ttests, pairwise_ttests_wide
 from sa_cli.stats.subjective import friedman_wide, pairwise_wilcoxon_wide
@@ -87,11 +88,8 @@ def aggregate_cells(trials: pd.DataFrame, metrics: Sequence[str], design: Design
     ``n_trials`` counts every trial of the cell. ``by`` names scenario columns kept as separate cells (the
     chapter-6 analysis: group, interface, change of intent), after the subject.
     """
-    keys = [design.subject, *by, *design.between, *design.test_within]
-    g = trials.groupby(keys, observed=True, sort=True)
-    agg = g[list(metrics)].agg(design.aggregate)
-    agg.insert(0, "n_trials", g.size())
-    return agg.reset_index()
+    return aggregate_by(trials, metrics, [design.subject, *by, *design.between, *design.test_within],
+                        design.aggregate)
 
 
 @dataclass
@@ -181,7 +179,7 @@ def _describe_groups(values: np.ndarray, groups: dict[Any, np.ndarray], keys: Se
     rows = []
     for key, idx in groups.items():
         key = key if isinstance(key, tuple) else (key,)
-        row = dict(zip(keys, map(str, key), strict=True))
+        row: dict[str, object] = dict(zip(keys, map(str, key), strict=True))
         if n_trials is not None:
             row["n_trials"] = int(n_trials.get(key if len(key) > 1 else key[0], 0))
         rows.append({**row, **describe_values(values[idx])})

@@ -519,7 +519,7 @@ def _cross_check(sessions: SessionsSpec, trials: TrialsSpec, metrics: dict[str, 
         raise ConfigError(f"trials.id_from_path: {trials.id_from_path!r} is not a field of sessions.pattern "
                           f"(expected one of: {', '.join(fields)})")
     reserved = {"subject", "trial", "trial_id", "session", *design.factors}
-    names = list(metrics)
+    metric_names = list(metrics)
     for name, m in metrics.items():
         where = f"metrics.{name}"
         if name in reserved:
@@ -546,11 +546,11 @@ def _cross_check(sessions: SessionsSpec, trials: TrialsSpec, metrics: dict[str, 
             for c in (*m.all, *m.any):
                 if c.metric not in metrics:
                     raise ConfigError(f"{where}: condition on unknown metric {c.metric!r} "
-                                      f"(expected one of: {', '.join(names)})")
+                                      f"(expected one of: {', '.join(metric_names)})")
         if m.only_if:
             if m.only_if not in metrics:
                 raise ConfigError(f"{where}.only_if: unknown metric {m.only_if!r} "
-                                  f"(expected one of: {', '.join(names)})")
+                                  f"(expected one of: {', '.join(metric_names)})")
             if not isinstance(metrics[m.only_if], PredicateMetric):
                 raise ConfigError(f"{where}.only_if: {m.only_if!r} is not a predicate (kind 'predicate')")
     evaluation_order(metrics)  # raises on cycles
