@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from sa_cli.algorithms.perception.surface import (
@@ -41,6 +42,7 @@ from sa_cli.algorithms.perception.surface import (
     pcl_corresponding_eigenvector,
     radius_neighbourhoods,
 )
+from sa_cli.data import Float32Array, FloatArray, IntArray
 
 NeighbourOrder = Literal["sorted", "flann"]
 
@@ -70,35 +72,36 @@ class RsdResult:
     """Output of `rsd`: principal radii (M,) each, and the (M, nr_subdiv, nr_subdiv) angle×distance
     histograms when requested (row = angle bin, column = distance bin, as PCL's matrix)."""
 
-    r_min: np.ndarray
-    r_max: np.ndarray
-    histograms: np.ndarray | None = None
+    r_min: Float32Array
+    r_max: Float32Array
+    histograms: IntArray | None = None
 
 
 @dataclass(frozen=True)
 class PrincipalCurvatures:
     """Output of `principal_curvatures`: principal direction (M, 3), pc1 ≥ pc2 (M,) each."""
 
-    direction: np.ndarray
-    pc1: np.ndarray
-    pc2: np.ndarray
+    direction: FloatArray
+    pc1: FloatArray
+    pc2: FloatArray
 
 
-def _f32_sqr_dist(surface: np.ndarray, queries: np.ndarray, nbh: Neighbourhoods) -> np.ndarray:
+def _f32_sqr_dist(surface: FloatArray, queries: FloatArray, nbh: Neighbourhoods) -> Float32Array:
     """Squared distances in float32 arithmetic, as FLANN returns them to PCL."""
     s = np.asarray(surface, dtype=np.float32)[nbh.index]
     q = np.asarray(queries, dtype=np.float32)[nbh.owner]
     d = s - q
-    return (d * d).sum(axis=1, dtype=np.float32)
+    out: Float32Array = (d * d).sum(axis=1, dtype=np.float32)  # numpy's stubs lose the dtype of sum(dtype=)
+    return out
 
 
 def _neighbourhoods(
-    points: np.ndarray,
-    queries: np.ndarray,
+    points: FloatArray,
+    queries: FloatArray,
     radius: float,
     tree: cKDTree | FlannKdTree | None,
     order: NeighbourOrder,
-) -> tuple[Neighbourhoods, np.ndarray]:
+) -> tuple[Neighbourhoods, Float32Array]:
     """Radius neighbourhoods in the requested order, with float32 squared distances."""
     if order == "flann":
         flann = tree if isinstance(tree, FlannKdTree) else FlannKdTree(points)
@@ -111,9 +114,9 @@ def _neighbourhoods(
 
 
 def rsd_from_neighbourhoods(
-    normals: np.ndarray,
+    normals: FloatArray,
     nbh: Neighbourhoods,
-    sqr_dist: np.ndarray,
+    sqr_dist: Float32Array,
     max_dist: float,
     nr_subdiv: int = 5,
     plane_radius: float = 0.2,
@@ -189,11 +192,11 @@ def rsd_from_neighbourhoods(
 
 
 def rsd(
-    points: np.ndarray,
-    normals: np.ndarray,
+    points: FloatArray,
+    normals: FloatArray,
     radius: float,
     *,
-    queries: np.ndarray | None = None,
+    queries: FloatArray | None = None,
     nr_subdiv: int = 5,
     plane_radius: float = 0.2,
     histograms: bool = False,
@@ -224,33 +227,33 @@ def rsd(
 
 
 def simple_type(
-    r_min: np.ndarray,
-    r_max: np.ndarray,
+    r_min: ArrayLike,
+    r_max: ArrayLike,
     min_radius_plane: float = 0.100,
     max_radius_noise: float = 0.015,
     min_radius_cylinder: float = 0.175,
     max_min_radius_diff: float = 0.050,
-) -> np.ndarray:
+) -> IntArray:
     """Local surface class from principal radii (``GRSDEstimation::getSimpleType``).
 
     Returns:
         int array: 1 plane (r_min > 0.1), else 2 cylinder (r_max > 0.175), else 0 noise/corner
         (r_min < 0.015), else 3 sphere (r_max − r_min < 0.05), else 4 edge.
     """
-    r_min = np.asarray(r_min, dtype=np.float32).astype(np.float64)
-    r_max = np.asarray(r_max, dtype=np.float32).astype(np.float64)
-    out = np.full(r_min.shape, 4, dtype=np.int64)
+    lo = np.asarray(r_min, dtype=np.float32).astype(np.float64)
+    hi = np.asarray(r_max, dtype=np.float32).astype(np.float64)
+    out: IntArray = np.full(lo.shape, 4, dtype=np.int64)
     # Evaluate in reverse order of precedence so the earlier rules win.
-    out = np.where(r_max - r_min < max_min_radius_diff, 3, out)
-    out = np.where(r_min < max_radius_noise, 0, out)
-    out = np.where(r_max > min_radius_cylinder, 2, out)
-    out = np.where(r_min > min_radius_plane, 1, out)
+    out = np.where(hi - lo < max_min_radius_diff, 3, out)
+    out = np.where(lo < max_radius_noise, 0, out)
+    out = np.where(hi > min_radius_cylinder, 2, out)
+    out = np.where(lo > min_radius_plane, 1, out)
     # NaN radii (no neighbourhood) compare false everywhere → PCL would return 4; treat as noise.
-    out = np.where(np.isfinite(r_min) & np.isfinite(r_max), out, 0)
+    out = np.where(np.isfinite(lo) & np.isfinite(hi), out, 0)
     return out
 
 
-def transition_histogram(grid: VoxelGrid, types: np.ndarray) -> np.ndarray:
+def transition_histogram(grid: VoxelGrid, types: IntArray) -> IntArray:
     """The 21-bin GRSD transition histogram of voxel labels (empty / out-of-grid cells = class 5)."""
     offsets = all_neighbour_offsets()
     reference = grid.centroids.astype(np.float32)
@@ -260,17 +263,18 @@ def transition_histogram(grid: VoxelGrid, types: np.ndarray) -> np.ndarray:
     matrix = np.zeros((NR_CLASS + 1, NR_CLASS + 1), dtype=np.int64)
     np.add.at(matrix, (src, nb_type.ravel()), 1)
     iu = np.triu_indices(NR_CLASS + 1)
-    return (matrix + matrix.T)[iu]
+    folded: IntArray = (matrix + matrix.T)[iu]
+    return folded
 
 
 def voxel_types_rsd(
-    points: np.ndarray,
-    normals: np.ndarray,
+    points: FloatArray,
+    normals: FloatArray,
     grid: VoxelGrid,
     radius: float,
     tree: cKDTree | FlannKdTree | None = None,
     order: NeighbourOrder = "flann",
-) -> tuple[np.ndarray, RsdResult]:
+) -> tuple[IntArray, RsdResult]:
     """RSD surface class of every voxel centroid of `grid` (GRSD's inner step).
 
     Returns:
@@ -278,17 +282,17 @@ def voxel_types_rsd(
     """
     search = max(radius, np.sqrt(3.0) * grid.leaf / 2)
     centroids = grid.centroids.astype(np.float32).astype(np.float64)
-    result = rsd(points, normals, search, queries=centroids, tree=tree, order=order)  # type: ignore[arg-type]
+    result = rsd(points, normals, search, queries=centroids, tree=tree, order=order)
     return simple_type(result.r_min, result.r_max), result
 
 
 def grsd(
-    points: np.ndarray,
-    normals: np.ndarray,
+    points: FloatArray,
+    normals: FloatArray,
     radius: float,
     tree: cKDTree | FlannKdTree | None = None,
     order: NeighbourOrder = "flann",
-) -> np.ndarray:
+) -> IntArray:
     """Global Radius-based Surface Descriptor (``pcl::GRSDEstimation``, 21 bins).
 
     Args:
@@ -308,7 +312,7 @@ def grsd(
 
 
 def principal_curvatures_from_neighbourhoods(
-    normals: np.ndarray, query_normals: np.ndarray, nbh: Neighbourhoods
+    normals: FloatArray, query_normals: FloatArray, nbh: Neighbourhoods
 ) -> PrincipalCurvatures:
     """``computePointPrincipalCurvatures`` for many queries (see module docstring).
 
@@ -345,8 +349,8 @@ def principal_curvatures_from_neighbourhoods(
 
 
 def principal_curvatures(
-    points: np.ndarray,
-    normals: np.ndarray,
+    points: FloatArray,
+    normals: FloatArray,
     *,
     radius: float | None = None,
     k: int | None = None,
@@ -375,13 +379,13 @@ def principal_curvatures(
 
 
 def voxel_types_pc(
-    points: np.ndarray,
-    normals: np.ndarray,
+    points: FloatArray,
+    normals: FloatArray,
     grid: VoxelGrid,
     radius: float,
     tree: cKDTree | FlannKdTree | None = None,
     order: NeighbourOrder = "flann",
-) -> tuple[np.ndarray, PrincipalCurvatures]:
+) -> tuple[IntArray, PrincipalCurvatures]:
     """Principal-curvature surface class of every voxel centroid (GPCSD's inner step).
 
     The tangent plane at a centroid is that of its nearest surface point; radii r_i = r / (2√pc_i) are
@@ -403,12 +407,12 @@ def voxel_types_pc(
 
 
 def gpcsd(
-    points: np.ndarray,
-    normals: np.ndarray,
+    points: FloatArray,
+    normals: FloatArray,
     radius: float,
     tree: cKDTree | FlannKdTree | None = None,
     order: NeighbourOrder = "flann",
-) -> np.ndarray:
+) -> IntArray:
     """Global Principal Curvature Shape Descriptor (24 bins; definition: module docstring, a choice).
 
     Args:
