@@ -63,6 +63,27 @@ def test_ee_velocity_by_hand() -> None:
     assert np.allclose(u[2], u[1])
 
 
+def test_ee_velocity_equals_scipy_rotvec_of_the_relative_rotation() -> None:
+    # the numpy rotation vector against scipy's (r[1:] * r[:-1].inv()).as_rotvec(): random paths with
+    # steps from 1e-6 rad (scipy's Taylor branch) to near pi, unnormalised and sign-flipped quaternions
+    rng = np.random.default_rng(3)
+    n = 400
+    steps = Rotation.from_rotvec(rng.normal(size=(n, 3)) * np.logspace(-6, 0.49, n)[:, None])
+    r = [Rotation.identity()]
+    for s in steps[:-1]:
+        r.append(s * r[-1])
+    q = Rotation.concatenate(r).as_quat() * rng.choice([-1.0, 1.0], n)[:, None] * rng.uniform(0.5, 2.0, (n, 1))
+    t = np.cumsum(rng.uniform(0.05, 0.2, n))
+    x = rng.normal(size=(n, 3))
+    u = rs.ee_velocity(t, x, q)
+    rot = Rotation.from_quat(q)
+    want = (rot[1:] * rot[:-1].inv()).as_rotvec() / np.diff(t)[:, None]
+    np.testing.assert_allclose(u[:-1, 3:], want, rtol=0, atol=1e-14)  # bit-identical with scipy 1.17
+    np.testing.assert_allclose(u[:-1, :3], np.diff(x, axis=0) / np.diff(t)[:, None], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="zero norm"):
+        rs.ee_velocity(t[:2], x[:2], np.zeros((2, 4)))
+
+
 def test_config_validation() -> None:
     rs.ReplayConfig().validate()
     with pytest.raises(ConfigError):

@@ -166,17 +166,36 @@ def ee_velocity(t: FloatArray, x: FloatArray, q: FloatArray) -> FloatArray:
     """End-effector twist (vx, vy, vz, wx, wy, wz) in the base frame from a sampled pose path.
 
     Forward differences: ``v_k = (x_{k+1} - x_k) / dt``, ``w_k = rotvec(R_{k+1} R_k^T) / dt``; the last
-    sample repeats the one before (a single sample gives zero).
-    """
-    from scipy.spatial.transform import Rotation
+    sample repeats the one before (a single sample gives zero). The rotation vector is computed in numpy
+    with the arithmetic of `scipy.spatial.transform.Rotation` (``(r[1:] * r[:-1].inv()).as_rotvec()``:
+    normalised inputs, Hamilton product, renormalised, w >= 0, ``2 atan2(|v|, w) / sin(angle / 2)`` with
+    its Taylor series below 1e-3 rad), bit-identical to it on the kd bags and simulated studies
+    (tests/test_replay_resample.py) without importing scipy (~1 s on a cold start).
 
+    Raises:
+        ValueError: a zero quaternion (as scipy raises).
+    """
     n = t.shape[0]
     out = np.zeros((n, 6))
     if n < 2:
         return out
     dt = np.diff(t)[:, None]
     out[:-1, :3] = np.diff(x, axis=0) / dt
-    r = Rotation.from_quat(q)
-    out[:-1, 3:] = (r[1:] * r[:-1].inv()).as_rotvec() / dt
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    if np.any(norm == 0):
+        raise ValueError("Found zero norm quaternions in `quat`.")
+    qn = q / norm
+    p, r = qn[1:], qn[:-1] * np.array([-1.0, -1.0, -1.0, 1.0])  # r = conjugate (inverse) of the earlier one
+    xyz = p[:, 3:4] * r[:, :3] + r[:, 3:4] * p[:, :3] + np.cross(p[:, :3], r[:, :3])
+    w = p[:, 3] * r[:, 3] - p[:, 0] * r[:, 0] - p[:, 1] * r[:, 1] - p[:, 2] * r[:, 2]
+    nq = np.sqrt(xyz[:, 0] ** 2 + xyz[:, 1] ** 2 + xyz[:, 2] ** 2 + w**2)
+    xyz, w = xyz / nq[:, None], w / nq
+    flip = w < 0  # the same rotation with w >= 0: the angle in [0, pi]
+    xyz, w = np.where(flip[:, None], -xyz, xyz), np.where(flip, -w, w)
+    angle = 2 * np.arctan2(np.linalg.norm(xyz, axis=1, keepdims=True), w[:, None])
+    small = angle <= 1e-3
+    a2 = angle**2
+    scale = np.where(small, 2 + a2 / 12 + 7 * a2**2 / 2880, angle / (np.sin(angle / 2.0) + small))
+    out[:-1, 3:] = scale * xyz / dt
     out[-1] = out[-2]
     return out
