@@ -1,9 +1,11 @@
 """Configuration: frozen dataclasses, loaded from TOML, overridden by flags, validated once.
 
 Each concern has its own config dataclass (`InferenceConfig` in `sa_cli.algorithms.inference`,
-`DockingConfig` in perception, ...). This module holds the shared machinery: a TOML file holds one
-table per concern (``[inference]``, ``[blend]``, ``[docking]``...), nested tables map onto nested
-dataclasses, and dotted overrides (``rbii.kappa=0.4``) come from the command line.
+`DockingConfig` in perception, ...), which names its TOML table in a class attribute
+(``section: ClassVar[str] = "docking"``). This module holds the shared machinery: a TOML file holds one
+table per concern (``[inference]``, ``[docking]``...), `build_config` reads the table the class names,
+nested tables map onto nested dataclasses, and dotted overrides (``rbii.kappa=0.4``) come from the
+command line.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from sa_cli.errors import ConfigError
 
@@ -182,13 +184,16 @@ def build_config(
 
     Args:
         cls: the config dataclass.
-        section: the TOML table holding this concern (None: the whole file).
+        section: the TOML table holding this concern; default ``cls.section`` (the whole file for a class
+            without one).
         path: optional TOML file.
         overrides: ``dotted.key=value`` strings from the command line.
 
     Raises:
         ConfigError: unknown keys, wrong types, failed validation.
     """
+    if section is None:
+        section = section_of(cls)
     data: dict[str, Any] = {}
     if path is not None:
         data = load_toml(path)
@@ -213,6 +218,12 @@ def build_config(
     return from_dict(cls, merge(base, data), section or "")
 
 
+def section_of(cls: type) -> str | None:
+    """The TOML table of the config dataclass `cls` (its ``section`` class attribute), None without one."""
+    section = getattr(cls, "section", None)
+    return section if isinstance(section, str) else None
+
+
 def replace(obj: C, **changes: Any) -> C:
     """`dataclasses.replace` that re-runs validation."""
     new = dataclasses.replace(obj, **changes)  # type: ignore[type-var]
@@ -235,6 +246,8 @@ class StatsConfig:
             β-training stage is never scored (β* was fitted on it).
         beta_stage: the stage β* is fitted on (`sa fit-beta --stage`).
     """
+
+    section: ClassVar[str] = "stats"  # its table in a TOML config (sa_cli.config.build_config)
 
     inference_stages: tuple[str, ...] = ("teleop",)
     beta_stage: str = "training"

@@ -146,7 +146,7 @@ def confusion_cmd(
     from sa_cli.pipelines.confusion import CalibrationConfig, confusion_tables
 
     set_verbosity(quiet, verbose)
-    cfg = build_config(CalibrationConfig, section="confusion", path=config, overrides=set_ or [])
+    cfg = build_config(CalibrationConfig, path=config, overrides=set_ or [])
     bar, advance = progress_callback("Reading calibration sessions", len(logs))
     with bar:
         result = confusion_tables(logs, out, subjects=subject, cfg=cfg, force=force, on_progress=advance)

@@ -84,7 +84,7 @@ def replay_cmd(
     set_verbosity(quiet, verbose)
     ex = resolve(workers, executor_option(executor_kind, workers, scheduler))
     overrides = list(set_ or []) + ([f"arm={arm}"] if arm else [])
-    cfg = build_config(RobotReplayConfig, section="robot", path=config, overrides=overrides)
+    cfg = build_config(RobotReplayConfig, path=config, overrides=overrides)
     if out is not None:
         out_dir = out
     elif len(logs) == 1:
@@ -162,7 +162,7 @@ def grasp_cmd(
     from sa_cli.sim.grasp_exec import GraspConfig
 
     set_verbosity(quiet, verbose)
-    cfg = build_config(GraspConfig, section="grasp", path=config, overrides=list(set_ or []))
+    cfg = build_config(GraspConfig, path=config, overrides=list(set_ or []))
     bar, advance = progress_callback("Grasping", 0)
     with bar:
         summary = run_grasps(grasps, scene, n_trials=trials, seed=seed, cfg=cfg, out_dir=out,
@@ -207,7 +207,7 @@ def counterfactual_cmd(
     from sa_cli.sim.counterfactual import CounterfactualConfig
 
     set_verbosity(quiet, verbose)
-    cfg = build_config(CounterfactualConfig, section="counterfactual", path=config, overrides=list(set_ or []))
+    cfg = build_config(CounterfactualConfig, path=config, overrides=list(set_ or []))
     summary = run_counterfactual_logs(logs, method=method, betas_path=betas, topic_map=topic_map, stage=stage,
                                       cfg=cfg, out_dir=out, force=force)
     for w in summary["warnings"]:

@@ -17,7 +17,7 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -113,6 +113,8 @@ class CalibrationConfig:
             (blank prompts, "Zero", dead-band) are not commands.
         smoothing: pseudo-count per table cell (`confusion_from_prompts`).
     """
+
+    section: ClassVar[str] = "confusion"  # its table in a TOML config (sa_cli.config.build_config)
 
     prompt_topic: str = "/command_prompt"
     prompt_field: str = "command"

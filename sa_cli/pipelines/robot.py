@@ -21,7 +21,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -49,6 +49,8 @@ class RobotReplayConfig:
         collisions: check self- and scene collisions at every step.
         frame_width, frame_height: rendered frame size (px).
     """
+
+    section: ClassVar[str] = "robot"  # its table in a TOML config (sa_cli.config.build_config)
 
     arm: str = "auto"
     ik_tolerance_m: float = 0.005

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -48,6 +49,8 @@ class CounterfactualConfig:
         rot_tol_deg: completion orientation tolerance.
         inference: inference / blending / policy settings.
     """
+
+    section: ClassVar[str] = "counterfactual"  # its table in a TOML config (sa_cli.config.build_config)
 
     method: str = "rbii2"
     pos_tol_m: float = 0.02

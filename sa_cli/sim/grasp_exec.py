@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -55,6 +55,8 @@ class GraspConfig:
         lift_tolerance_m: ... or whose lift path IK misses by more (the lift only has to raise the object).
         time_step: physics step (s).
     """
+
+    section: ClassVar[str] = "grasp"  # its table in a TOML config (sa_cli.config.build_config)
 
     arm: str = "j2s7s300"
     base_offset_m: tuple[float, float] = (-0.55, 0.0)
@@ -245,7 +247,8 @@ def _drive(arm: Arm, q_from: np.ndarray, q_to: np.ndarray, steps: int, gripper_h
 
 def _path_ik(arm: Arm, positions: np.ndarray, quat_tool: np.ndarray, seed: np.ndarray,
              tol: float) -> tuple[list[np.ndarray], float]:
-    qs, worst = [], 0.0
+    qs: list[np.ndarray] = []
+    worst = 0.0
     q = seed
     for pos in positions:
         r = arm.ik(pos, quat_tool, q, position_tolerance=min(tol, 1e-3), restarts=30 if not qs else 6)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
 from sa_cli.algorithms.blending import BlendConfig
 from sa_cli.algorithms.policy import PolicyConfig
@@ -194,6 +194,8 @@ class ArgallBayesConfig:
 @dataclass(frozen=True)
 class InferenceConfig:
     """Everything `sa infer replay` (and the simulator's online estimator) needs."""
+
+    section: ClassVar[str] = "inference"  # its table in a TOML config (sa_cli.config.build_config)
 
     amnesic: AmnesicConfig = field(default_factory=AmnesicConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)

@@ -27,11 +27,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from sa_cli.algorithms.perception.primitives import MlpModel, ObjectModel, PrimitiveConfig, model_object
 from sa_cli.algorithms.perception.segment import ObjectCluster, SegmentConfig, segment_scene
+from sa_cli.data import FloatArray, IntArray
 from sa_cli.errors import ConfigError
 
 __all__ = [
@@ -78,8 +80,8 @@ class SemanticGrasp:
     and a short `detail` (e.g. "opposite_handle", "axis_long")."""
 
     kind: str
-    pose: np.ndarray
-    approach: np.ndarray
+    pose: FloatArray
+    approach: FloatArray
     width_m: float
     detail: str = ""
     extra: dict[str, float] = field(default_factory=dict)
@@ -106,16 +108,16 @@ def prescribed_kinds(primitive: str, orientation: str = "n/a", hollow: bool = Fa
     return kinds
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def _unit(v: FloatArray) -> FloatArray:
     n = float(np.linalg.norm(v))
     return v / n if n > 1e-12 else v
 
 
-def _horizontal(v: np.ndarray, up: np.ndarray) -> np.ndarray:
+def _horizontal(v: FloatArray, up: FloatArray) -> FloatArray:
     return _unit(v - (v @ up) * up)
 
 
-def grasp_pose(origin: np.ndarray, approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
+def grasp_pose(origin: FloatArray, approach: FloatArray, closing: FloatArray) -> FloatArray:
     """4×4 grasp pose: z = approach, y = closing (orthogonalised against z), x = y × z.
 
     Raises:
@@ -133,7 +135,7 @@ def grasp_pose(origin: np.ndarray, approach: np.ndarray, closing: np.ndarray) ->
     return pose
 
 
-def _side_dir(center: np.ndarray, reference: np.ndarray, up: np.ndarray) -> np.ndarray:
+def _side_dir(center: FloatArray, reference: FloatArray, up: FloatArray) -> FloatArray:
     d = _horizontal(center - reference, up)
     if np.linalg.norm(d) < 1e-9:  # reference right above the object: any horizontal direction
         helper = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -141,7 +143,7 @@ def _side_dir(center: np.ndarray, reference: np.ndarray, up: np.ndarray) -> np.n
     return d
 
 
-def _sensor_grasps(obj: ObjectModel, reference: np.ndarray, cfg: GraspConfig) -> list[SemanticGrasp]:
+def _sensor_grasps(obj: ObjectModel, reference: FloatArray, cfg: GraspConfig) -> list[SemanticGrasp]:
     up = _unit(np.asarray(obj.up, dtype=np.float64))
     down = -up
     c = np.asarray(obj.center, dtype=np.float64)
@@ -204,8 +206,8 @@ def semantic_grasps(
     obj: ObjectModel,
     cfg: GraspConfig | None = None,
     *,
-    reference: np.ndarray | None = None,
-    base_from_sensor: np.ndarray | None = None,
+    reference: FloatArray | None = None,
+    base_from_sensor: FloatArray | None = None,
 ) -> list[SemanticGrasp]:
     """The Table 5.5 grasps of one object.
 
@@ -241,7 +243,7 @@ def missing_grasps_reason(obj: ObjectModel, grasps: Sequence[SemanticGrasp], cfg
             f"(grasp.max_width_m = {cfg.max_width_m} m)")
 
 
-def _rpy(rot: np.ndarray) -> np.ndarray:
+def _rpy(rot: FloatArray) -> FloatArray:
     """Roll, pitch, yaw (rad, ZYX convention) of rotation matrices (..., 3, 3)."""
     r20 = np.clip(-rot[..., 2, 0], -1.0, 1.0)
     pitch = np.arcsin(r20)
@@ -250,7 +252,7 @@ def _rpy(rot: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
-def pose_difference(detected: np.ndarray, human: np.ndarray, symmetric: bool = True) -> np.ndarray:
+def pose_difference(detected: FloatArray, human: FloatArray, symmetric: bool = True) -> FloatArray:
     """δR, δP, δY (deg) and δT (cm) between a detected grasp pose and a human's (Table 5.7).
 
     The rotation difference is R_human⁻¹·R_detected expressed as ZYX roll/pitch/yaw (absolute values);
@@ -280,7 +282,8 @@ def pose_difference(detected: np.ndarray, human: np.ndarray, symmetric: bool = T
             best = (total, ang)
     assert best is not None
     dt = float(np.linalg.norm(det[:3, 3] - hum[:3, 3])) * 100.0
-    return np.r_[best[1], dt]
+    out: FloatArray = np.r_[best[1], dt]  # numpy's stubs type np.r_ as Any
+    return out
 
 
 @dataclass(frozen=True)
@@ -288,12 +291,12 @@ class GraspSimilarity:
     """Mean ± standard error of δR, δP, δY (deg) and δT (cm) over trials (Table 5.7 layout)."""
 
     n: int
-    mean: np.ndarray
-    se: np.ndarray
-    per_trial: np.ndarray
+    mean: FloatArray
+    se: FloatArray
+    per_trial: FloatArray
 
 
-def grasp_similarity(detected: list[np.ndarray], human: list[np.ndarray], symmetric: bool = True) -> GraspSimilarity:
+def grasp_similarity(detected: list[FloatArray], human: list[FloatArray], symmetric: bool = True) -> GraspSimilarity:
     """Similarity of detected grasps to human grasps, one pair per trial.
 
     Args:
@@ -365,6 +368,8 @@ class GraspDetectionConfig:
         score: scoring against generated scenes (`sa perceive score-grasps`; not used by detection).
     """
 
+    section: ClassVar[str] = "grasps"  # its table in a TOML config (sa_cli.config.build_config)
+
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     primitives: PrimitiveConfig = field(default_factory=PrimitiveConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
@@ -393,17 +398,17 @@ class DetectedObject:
     modelled); `problem` says why it was not modelled or why prescribed grasps are missing."""
 
     object_id: str
-    indices: np.ndarray
-    centroid: np.ndarray
+    indices: IntArray
+    centroid: FloatArray
     may_be_merged: bool
     model: ObjectModel | None
-    features: np.ndarray | None
+    features: FloatArray | None
     grasps: list[SemanticGrasp]
     problem: str = ""
 
 
 def attach_small_clusters(
-    xyz: np.ndarray, clusters: list[ObjectCluster], distance: float, fraction: float
+    xyz: FloatArray, clusters: list[ObjectCluster], distance: float, fraction: float
 ) -> list[ObjectCluster]:
     """Merge each small cluster into the nearest larger cluster closer than `distance` (see
     `GraspDetectionConfig.attach_distance`); clusters stay ordered largest first."""
@@ -439,13 +444,13 @@ def attach_small_clusters(
 
 
 def detect_objects(
-    xyz: np.ndarray,
+    xyz: FloatArray,
     cfg: GraspDetectionConfig | None = None,
     *,
     mlp: MlpModel | None = None,
-    viewpoint: np.ndarray | None = None,
-    base_from_sensor: np.ndarray | None = None,
-) -> tuple[list[DetectedObject], np.ndarray, list[str]]:
+    viewpoint: FloatArray | None = None,
+    base_from_sensor: FloatArray | None = None,
+) -> tuple[list[DetectedObject], FloatArray, list[str]]:
     """Segment a table-top cloud, model every object and synthesise its Table 5.5 grasps.
 
     Args:

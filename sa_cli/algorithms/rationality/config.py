@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -54,6 +54,8 @@ class RationalityConfig:
             compares with "the other subjects' β*" without saying how they are combined): ``"mean"``
             (default), ``"geometric_mean"`` or ``"median"``.
     """
+
+    section: ClassVar[str] = "fit_beta"  # its table in a TOML config (sa_cli.config.build_config)
 
     grid_min: float = 1e-2
     grid_max: float = 1e2
