@@ -226,11 +226,16 @@ def build_manifest(
     config: Any,
     seed: int | None = None,
     extra: Mapping[str, Any] | None = None,
+    hashes: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
-    """The run manifest of DESIGN §8: inputs with SHA-256, effective config, versions, seed, command line."""
+    """The run manifest of DESIGN §8: inputs with SHA-256, effective config, versions, seed, command line.
+
+    `hashes`: SHA-256 of inputs already hashed in this run (by ``str(path)``), so they are not read again.
+    """
+    known = hashes or {}
     return {
         "command": sys.argv[:],
-        "inputs": [{"path": str(p), "sha256": sha256_file(p)} for p in inputs],
+        "inputs": [{"path": str(p), "sha256": known.get(str(p)) or sha256_file(p)} for p in inputs],
         "config": to_jsonable(config),
         "seed": seed,
         "versions": _versions(),
@@ -244,9 +249,11 @@ def write_manifest(
     config: Any,
     seed: int | None = None,
     extra: Mapping[str, Any] | None = None,
+    hashes: Mapping[str, str] | None = None,
 ) -> Path:
-    """Write `run_dir/manifest.json` (always replaced: it describes the run that wrote the directory)."""
-    manifest = build_manifest(inputs, config, seed, extra)
+    """Write `run_dir/manifest.json` (always replaced: it describes the run that wrote the directory);
+    `hashes` as for `build_manifest`."""
+    manifest = build_manifest(inputs, config, seed, extra, hashes)
     return write_json(Path(run_dir) / "manifest.json", manifest, force=True)
 
 

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from sa_cli.algorithms.blending import alpha as blend_alpha
 from sa_cli.algorithms.inference import (
@@ -33,9 +35,18 @@ from sa_cli.algorithms.inference import (
 )
 from sa_cli.config import build_config
 from sa_cli.errors import ConfigError, SaError, SchemaError
-from sa_cli.outputs import check_writable, incomplete_studies, run_directory, write_json, write_manifest, write_table
+from sa_cli.outputs import (
+    atomic_path,
+    check_writable,
+    incomplete_studies,
+    run_directory,
+    write_json,
+    write_manifest,
+    write_table,
+)
 from sa_cli.replay.load import LoadOptions
 from sa_cli.replay.topics import TopicMap
+from sa_cli.report.rundir import write_examples
 from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_label_names, step_labels
 
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
@@ -165,12 +176,6 @@ def trial_rows(trials: Sequence[Any], betas: np.ndarray, rate: float) -> pd.Data
 _LABEL_NAMES = ("unknown", "uncertain", "correct_confident", "incorrect_confident")
 
 
-def _strings(values: Sequence[str] | np.ndarray) -> Any:
-    """`values` as pandas' default string array: a column of N rows is ``_strings(distinct).take(codes)``,
-    the same values and dtype as a column of N Python strings, without converting N objects."""
-    return pd.array(np.asarray(values, dtype=object), dtype=pd.Series(np.array([""], dtype=object)).dtype)
-
-
 def method_tables(
     name: str, res: MethodResult, batch: TrialBatch, trials: Sequence[Any], cfg: InferenceConfig
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -227,57 +232,115 @@ def _tables(
     names: Sequence[str], columns: Sequence[dict[str, np.ndarray]], rows: dict[str, np.ndarray], batch: TrialBatch,
     trials: Sequence[Any],
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The beliefs and predictions tables of the methods `names` (their `_method_columns`), one after the other:
-    the rows of ``pd.concat`` of one table per method, each string column taken once from its distinct values."""
+    """The beliefs and predictions tables of the methods `names` (their `_method_columns`) as DataFrames."""
+    beliefs, predictions = _arrow_tables(names, columns, rows, batch, trials)
+    return beliefs.to_pandas(), predictions.to_pandas()
+
+
+def _arrow_tables(
+    names: Sequence[str], columns: Sequence[dict[str, np.ndarray]], rows: dict[str, np.ndarray], batch: TrialBatch,
+    trials: Sequence[Any],
+) -> tuple[pa.Table, pa.Table]:
+    """The beliefs and predictions tables of the methods `names`, one method after the other (the rows of
+    ``pd.concat`` of one table per method), as Arrow tables of one chunk per method: a column the methods
+    share (trial_id, step, t, ...) is the same array in every chunk, each string column taken once from its
+    distinct values. They are the tables ``pa.Table.from_pandas`` makes of those DataFrames (`_pandas_schema`),
+    so `write_arrow` writes the bytes ``DataFrame.to_parquet`` writes."""
     m = len(names)
-    ids, method = _strings([tr.trial_id for tr in trials]), _strings(list(names))
+    ids = pa.array([str(tr.trial_id) for tr in trials], pa.large_string())
     b_idx, k_idx, bb, kk, gg = rows["b"], rows["k"], rows["bb"], rows["kk"], rows["gg"]
 
-    def stack(key: str) -> np.ndarray:
-        return np.concatenate([c[key] for c in columns])
+    def shared(values: np.ndarray | pa.Array) -> list[pa.Array]:
+        arr = values if isinstance(values, pa.Array) else pa.array(values, from_pandas=True)
+        return [arr] * m
 
-    predictions = pd.DataFrame({
-        "trial_id": ids.take(np.tile(b_idx, m)), "method": method.take(np.repeat(np.arange(m), b_idx.size)),
-        "step": np.tile(k_idx.astype(np.int64), m), "t": np.tile(rows["t"], m), "frac": np.tile(rows["frac"], m),
-        "true_goal": np.tile(rows["true_goal"].astype(np.int64), m), "pred_goal": stack("pred_goal"),
-        "confidence": stack("confidence"), "alpha": stack("alpha"), "p_true": stack("p_true"),
-        "logloss": stack("logloss"), "label": _strings(_LABEL_NAMES).take(stack("label")),
+    def own(key: str) -> list[pa.Array]:
+        return [pa.array(c[key], from_pandas=True) for c in columns]
+
+    def method(n: int) -> list[pa.Array]:
+        return [pa.repeat(pa.scalar(str(name), pa.large_string()), n) for name in names]
+
+    labels = pa.array(list(_LABEL_NAMES), pa.large_string())
+    predictions = _pandas_schema({
+        "trial_id": shared(ids.take(b_idx)), "method": method(b_idx.size), "step": shared(k_idx.astype(np.int64)),
+        "t": shared(rows["t"]), "frac": shared(rows["frac"]), "true_goal": shared(rows["true_goal"].astype(np.int64)),
+        "pred_goal": own("pred_goal"), "confidence": own("confidence"), "alpha": own("alpha"),
+        "p_true": own("p_true"), "logloss": own("logloss"), "label": [labels.take(c["label"]) for c in columns],
     })
     n_g = max(batch.n_goals_max, 1)
-    goal_names = np.full((batch.n_trials, n_g), "", dtype=object)
+    goal_names = [""] * (batch.n_trials * n_g)
     for i, tr in enumerate(trials):
-        goal_names[i, : len(tr.goal_names)] = tr.goal_names
-    beliefs = pd.DataFrame({
-        "trial_id": ids.take(np.tile(bb, m)), "method": method.take(np.repeat(np.arange(m), bb.size)),
-        "step": np.tile(kk.astype(np.int64), m), "t": np.tile(batch.t[bb, kk], m),
-        "goal": np.tile(gg.astype(np.int64), m),
-        "goal_name": _strings(goal_names.ravel()).take(np.tile(bb * n_g + gg, m)), "p": stack("p"),
+        goal_names[i * n_g: i * n_g + len(tr.goal_names)] = [str(g) for g in tr.goal_names]
+    beliefs = _pandas_schema({
+        "trial_id": shared(ids.take(bb)), "method": method(bb.size), "step": shared(kk.astype(np.int64)),
+        "t": shared(batch.t[bb, kk]), "goal": shared(gg.astype(np.int64)),
+        "goal_name": shared(pa.array(goal_names, pa.large_string()).take(bb * n_g + gg)), "p": own("p"),
     })
     return beliefs, predictions
 
 
+def _pandas_schema(columns: dict[str, list[pa.Array]]) -> pa.Table:
+    """The table of the chunks `columns` with the schema metadata ``pa.Table.from_pandas`` gives its DataFrame
+    (it describes columns and dtypes, not rows: an empty slice gives the same). Float columns are made with
+    ``from_pandas=True``, so NaN is null, as pandas' missing value is."""
+    table = pa.table({k: pa.chunked_array(v) for k, v in columns.items()})
+    meta = pa.Table.from_pandas(table.slice(0, 0).to_pandas(), preserve_index=False).schema.metadata
+    return table.replace_schema_metadata(meta)
+
+
+def write_arrow(table: pa.Table, path: Path, force: bool = False) -> Path:
+    """Atomically write an Arrow table as Parquet, as `write_table` writes a DataFrame (same options)."""
+    with atomic_path(path, force) as tmp:
+        pq.write_table(table, tmp, compression="snappy")
+    return path
+
+
 def summarize(predictions: pd.DataFrame) -> dict[str, dict[str, Any]]:
     """Per method: percentages of steps per label and log-loss, each a mean over trials (equal weight)."""
+    method, names = pd.factorize(predictions["method"].to_numpy(), sort=False)  # methods in order of appearance
+    trial = pd.factorize(predictions["trial_id"].to_numpy(), sort=True)[0]  # codes in trial_id order
+    label = pd.Categorical(predictions["label"].to_numpy(), categories=list(_LABEL_NAMES)).codes
+    return _summary(
+        [str(n) for n in names], method, trial, predictions["true_goal"].to_numpy(), label,
+        predictions["logloss"].to_numpy(float), predictions["step"].to_numpy(), predictions["pred_goal"].to_numpy(),
+    )
+
+
+def _summary(
+    names: Sequence[str], method: np.ndarray, trial: np.ndarray, true_goal: np.ndarray, label: np.ndarray,
+    logloss: np.ndarray, step: np.ndarray, pred_goal: np.ndarray,
+) -> dict[str, dict[str, Any]]:
+    """`summarize` of prediction rows given as codes: `method` into `names`; `trial` ordered as the trial ids
+    sort; `label` into `_LABEL_NAMES`. Whole-array aggregations, no per-group Python: a trial's label shares
+    are exact ratios of counts; its mean log-loss is pandas' (compensated) group mean, over its rows in order."""
     out: dict[str, dict[str, Any]] = {}
-    for method, df in predictions.groupby("method", sort=False):
-        known = df[df["true_goal"] >= 0]
-        # whole-column groupby aggregations (no per-group Python): the share of each label per trial
-        flags = pd.DataFrame({lab: (known["label"] == lab).to_numpy() for lab in LABELS}, index=known.index)
-        per_label = flags.groupby(known["trial_id"].to_numpy()).mean()
-        shares = {lab: float(per_label[lab].mean() * 100) if len(known) else float("nan") for lab in LABELS}
-        ll = known.groupby("trial_id")["logloss"].mean()
-        last = df.loc[df.groupby("trial_id", sort=False)["step"].idxmax()]
-        last = last[last["true_goal"] >= 0]
-        out[str(method)] = {
+    for m, name in enumerate(names):
+        rows = np.flatnonzero(method == m)
+        known = rows[true_goal[rows] >= 0]
+        key = trial[known]
+        n_per = np.bincount(key)
+        present = np.flatnonzero(n_per)  # the trials with a known true goal, in trial_id order
+        shares = {}
+        for lab in LABELS:
+            hits = np.bincount(key, weights=label[known] == _LABEL_NAMES.index(lab), minlength=n_per.size)
+            frac = hits[present] / n_per[present]
+            shares[lab] = float(frac.sum() / frac.size * 100) if known.size else float("nan")
+        ll = pd.Series(logloss[known]).groupby(key).mean()
+        # the row of each trial's last step (its first row at the largest step)
+        order = rows[np.lexsort((-step[rows], trial[rows]))]
+        first = np.r_[True, trial[order][1:] != trial[order][:-1]] if order.size else np.zeros(0, bool)
+        last = order[first]
+        last = last[true_goal[last] >= 0]
+        out[name] = {
             "pct_correct_confident": shares["correct_confident"],
             "pct_uncertain": shares["uncertain"],
             "pct_incorrect_confident": shares["incorrect_confident"],
             "mean_logloss": float(ll.mean()) if ll.notna().any() else float("nan"),
-            "pct_final_correct": float((last["pred_goal"] == last["true_goal"]).mean() * 100) if len(last)
-            else float("nan"),
-            "n_trials": int(df["trial_id"].nunique()),
-            "n_trials_with_true_goal": int(known["trial_id"].nunique()),
-            "n_steps": int(len(df)),
+            "pct_final_correct": float(np.count_nonzero(pred_goal[last] == true_goal[last]) / last.size * 100)
+            if last.size else float("nan"),
+            "n_trials": int(np.unique(trial[rows]).size),
+            "n_trials_with_true_goal": int(present.size),
+            "n_steps": int(rows.size),
         }
     return out
 
@@ -367,41 +430,66 @@ def replay_tables(
     similar length (`_length_buckets`, at least `min_bucket` trials each): each trial's inference is its own,
     so only the padding changes (tested equal to one batch, bit for bit)."""
     methods = list(methods or cfg.methods)
-    n = np.array([tr.n_steps for tr in trials], np.int64)
-    buckets = _length_buckets(n, min_size=min_bucket)
-    if len(buckets) <= 1:
-        b, p, _, _ = replay_trials(trials, cfg, methods, betas, on_progress, confusion=confusion)
-        return b, p
+    columns, rows, batch = _replay_columns(trials, cfg, methods, betas, on_progress, confusion, min_bucket)
+    return _tables(methods, columns, rows, batch, trials)
+
+
+def _replay_columns(
+    trials: Sequence[Any],
+    cfg: InferenceConfig,
+    methods: Sequence[str],
+    betas: np.ndarray | None,
+    on_progress: Callable[[int], Any] | None,
+    confusion: np.ndarray | None,
+    min_bucket: int = 32,
+    threads: int = 2,
+) -> tuple[list[dict[str, np.ndarray]], dict[str, np.ndarray], TrialBatch]:
+    """Every method's `_method_columns` over the length buckets of `trials`, the table rows and the batch.
+
+    The (method, bucket) runs are independent and numpy releases the GIL in its loops, so `threads` threads
+    run them side by side; each result lands in its own rows, so the columns do not depend on the order.
+    """
     for m in methods:
         get_method(m)
+    n = np.array([tr.n_steps for tr in trials], np.int64)
+    buckets = _length_buckets(n, min_size=min_bucket)
     batch = TrialBatch.from_trials(trials)  # the tables index the whole batch, as in `replay_trials`
-    n_b, n_k, n_g = batch.goal_mask.shape[0], batch.valid.shape[1], batch.goal_mask.shape[1]
-    subs = [(idx, _sub_batch(batch, trials, idx)) for idx in buckets]
     rows = _table_rows(batch)
-    columns = []
-    for m in methods:
-        probs = np.zeros((n_b, n_k, n_g))
-        pred = np.full((n_b, n_k), -1, np.int64)
-        conf = np.zeros((n_b, n_k))
-        log_probs: np.ndarray | None = None
-        probabilistic = True
-        for idx, sub in subs:
-            params = {"rbii2": MethodParams(beta=None if betas is None else np.asarray(betas, float)[idx]),
-                      "argall-bayes": MethodParams(confusion=None if confusion is None else np.asarray(confusion)[idx])}
-            res = run_method(m, sub, cfg, params.get(m))
-            k, g = res.probs_or_scores.shape[1], res.probs_or_scores.shape[2]
-            probs[idx, :k, :g] = res.probs_or_scores
-            pred[idx, :k] = res.predicted_goal
-            conf[idx, :k] = res.confidence
-            probabilistic = res.probabilistic
-            if res.log_probs is not None:
-                if log_probs is None:
-                    log_probs = np.full((n_b, n_k, n_g), -np.inf)
-                log_probs[idx, :k, :g] = res.log_probs
-        columns.append(_method_columns(MethodResult(probs, pred, conf, probabilistic, log_probs), rows, cfg))
-        if on_progress:
-            on_progress(1)
-    return _tables(methods, columns, rows, batch, trials)
+    whole = len(buckets) <= 1
+    subs = [(np.arange(len(trials)), batch)] if whole else [(idx, _sub_batch(batch, trials, idx)) for idx in buckets]
+    n_b, n_k, n_g = batch.goal_mask.shape[0], batch.valid.shape[1], batch.goal_mask.shape[1]
+
+    def run(m: str, idx: np.ndarray, sub: TrialBatch) -> MethodResult:
+        # per-trial overrides: β for RBII-2, interface tables for argall-bayes; the others use the config
+        params = {"rbii2": MethodParams(beta=None if betas is None else np.asarray(betas, float)[idx]),
+                  "argall-bayes": MethodParams(confusion=None if confusion is None else np.asarray(confusion)[idx])}
+        return run_method(m, sub, cfg, params.get(m))
+
+    jobs = [(m, idx, sub) for m in methods for idx, sub in subs]
+    # the longest runs first, so the last to finish is short
+    order = sorted(range(len(jobs)), key=lambda j: -jobs[j][2].n_trials * jobs[j][2].n_steps_max * (
+        4 if jobs[j][0] == "rbii2" else 1))
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        futures = {j: pool.submit(run, *jobs[j]) for j in order}
+        columns = []
+        for mi in range(len(methods)):
+            done = [futures[mi * len(subs) + si].result() for si in range(len(subs))]
+            if whole:
+                res = done[0]
+            else:
+                probs = np.zeros((n_b, n_k, n_g))
+                pred = np.full((n_b, n_k), -1, np.int64)
+                conf = np.zeros((n_b, n_k))
+                for (idx, _), r in zip(subs, done, strict=True):
+                    k, g = r.probs_or_scores.shape[1], r.probs_or_scores.shape[2]
+                    probs[idx, :k, :g] = r.probs_or_scores
+                    pred[idx, :k] = r.predicted_goal
+                    conf[idx, :k] = r.confidence
+                res = MethodResult(probs, pred, conf, done[-1].probabilistic, None)
+            columns.append(_method_columns(res, rows, cfg))
+            if on_progress:
+                on_progress(1)
+    return columns, rows, batch
 
 
 def replay(
@@ -492,7 +580,9 @@ def replay(
         raise ConfigError(f"no recordings found in {', '.join(map(str, paths))}")
     if on_total:
         on_total(len(files) + len(methods))
-    trials, failures = load_many(files, load, on_progress=on_progress, workers=workers, executor=executor)
+    hashes: dict[Path, str] = {}  # the recordings hashed by the study cache: the manifest does not read them again
+    trials, failures = load_many(files, load, on_progress=on_progress, workers=workers, executor=executor,
+                                 hashes=hashes)
     if true_goal == "final":
         trials = [true_goal_from_final(tr) for tr in trials]
     usable = []
@@ -516,7 +606,8 @@ def replay(
         confusion, confusion_warnings = confusion_for(usable, confusion_tables, confusion_table(cfg.argall))
         warnings += confusion_warnings
     inputs = [*files] + [p for p in (goals_path, betas_path, confusion_path, config_path) if p]
-    summary = write_run(out, usable, cfg, methods, betas, inputs, on_progress, confusion=confusion, force=force, extra={
+    summary = write_run(out, usable, cfg, methods, betas, inputs, on_progress, confusion=confusion, force=force,
+                        hashes={str(p): h for p, h in hashes.items()}, extra={
         "topic_map": map_label, "topic_maps": maps_used(files, load.topic_map), "true_goal": true_goal,
         "betas": str(betas_path) if betas_path else None,
         "confusion": str(confusion_path) if confusion_path else None,
@@ -540,22 +631,34 @@ def write_run(
     extra: dict[str, Any] | None = None,
     confusion: np.ndarray | None = None,
     force: bool = False,
+    hashes: dict[str, str] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Replay `trials` and write the run directory of DESIGN §8 (trials, beliefs, predictions, summary,
     manifest; metrics/human_inference when observers' predictions were recorded). Used by
-    `sa infer replay` and `sa demo`. `confusion`: (B, 4, 4) per-trial tables for argall-bayes.
+    `sa infer replay` and `sa demo`. `confusion`: (B, 4, 4) per-trial tables for argall-bayes; `hashes`: SHA-256
+    of inputs already hashed (by ``str(path)``), not read again for the manifest.
 
     Returns:
         The per-method summary (also `out/summary.json`).
     """
     methods = list(methods or cfg.methods)
-    beliefs, predictions = replay_tables(trials, cfg, methods, betas, on_progress, confusion=confusion)
-    summary = summarize(predictions)
+    columns, rows, batch = _replay_columns(trials, cfg, methods, betas, on_progress, confusion)
+    beliefs, predictions = _arrow_tables(methods, columns, rows, batch, trials)
+    ids = np.array([str(tr.trial_id) for tr in trials], dtype=object)
+    rank = np.empty(len(trials), np.int64)
+    rank[np.argsort(ids, kind="stable")] = np.arange(len(trials))  # trial codes in trial_id order
+    m_rows = rows["b"].size
+    summary = _summary(
+        methods, np.repeat(np.arange(len(methods)), m_rows), np.tile(rank[rows["b"]], len(methods)),
+        np.tile(rows["true_goal"], len(methods)), np.concatenate([c["label"] for c in columns]),
+        np.concatenate([c["logloss"] for c in columns]), np.tile(rows["k"], len(methods)),
+        np.concatenate([c["pred_goal"] for c in columns]),
+    )
     with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
         # pyarrow encodes without the GIL: the large tables are written side by side (same bytes as in turn)
         with ThreadPoolExecutor(max_workers=2) as pool:
-            writes = [pool.submit(write_table, beliefs, tmp / "beliefs.parquet", force=True),
-                      pool.submit(write_table, predictions, tmp / "predictions.parquet", force=True)]
+            writes = [pool.submit(write_arrow, beliefs, tmp / "beliefs.parquet", force=True),
+                      pool.submit(write_arrow, predictions, tmp / "predictions.parquet", force=True)]
             write_table(trial_rows(trials, betas, cfg.rate), tmp / "trials.parquet", force=True)
             write_json(tmp / "summary.json", summary, force=True)
             for w in writes:
@@ -567,7 +670,8 @@ def write_run(
             human = human_inference_table(trials)
             write_table(human, tmp / "metrics" / "human_inference.csv", force=True)
             write_table(human, tmp / "metrics" / "human_inference.parquet", force=True)
-        write_manifest(tmp, inputs, {"inference": cfg}, seed=seed, extra={
-            "methods": methods, "rate": cfg.rate, "n_trials": len(trials), **(extra or {}),
+        examples = write_examples(tmp, trials, force=True)  # RUN/examples: what the report draws (docs/outputs.md)
+        write_manifest(tmp, inputs, {"inference": cfg}, seed=seed, hashes=hashes, extra={
+            "methods": methods, "rate": cfg.rate, "n_trials": len(trials), "examples": examples, **(extra or {}),
         })
     return summary

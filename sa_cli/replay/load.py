@@ -13,7 +13,7 @@ from typing import TypedDict, Unpack
 from sa_cli import __version__
 from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import sha256_file
-from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
+from sa_cli.parallel import ExecutorConfig, Progress, map_ordered, resolve
 from sa_cli.replay.cache import StaleCacheWarning, StudyCache, cached_decode, study_context
 from sa_cli.replay.reader import expand_paths
 from sa_cli.replay.resample import ReplayConfig
@@ -264,7 +264,7 @@ def load_many(
     paths: Sequence[str | Path] | str | Path,
     options: LoadOptions | None = None,
     *,
-    on_progress: Callable[[int], object] | None = None,
+    on_progress: Progress | None = None,
     on_warning: Callable[[str], object] | None = None,
     workers: int = 1,
     executor: ExecutorConfig | None = None,
