@@ -9,11 +9,14 @@ u = (1 − α) u_h + α u_r^{g*}, with α a function of the confidence C:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from sa_cli.data import BoolArray, FloatArray
 from sa_cli.errors import ConfigError
 
 
@@ -34,7 +37,7 @@ class BlendConfig:
             raise ConfigError(f"blend.delta3 must be in [0, 1], got {self.delta3}")
 
 
-def alpha(confidence: np.ndarray | float, cfg: BlendConfig) -> np.ndarray:
+def alpha(confidence: ArrayLike, cfg: BlendConfig) -> FloatArray:
     """The blending weight α(C) of eq. 6.12 (see the module docstring for both formulas).
 
     Args:
@@ -50,10 +53,11 @@ def alpha(confidence: np.ndarray | float, cfg: BlendConfig) -> np.ndarray:
     else:
         middle = np.minimum(cfg.delta3 / (cfg.delta2 - cfg.delta1) * c, cfg.delta3)
     out = np.where(c <= cfg.delta1, 0.0, np.where(c <= cfg.delta2, middle, cfg.delta3))
-    return np.where(np.isnan(c), 0.0, out)
+    result: FloatArray = np.where(np.isnan(c), 0.0, out)
+    return result
 
 
-def blend(u_h: np.ndarray, u_r: np.ndarray, alpha_: np.ndarray | float) -> np.ndarray:
+def blend(u_h: ArrayLike, u_r: ArrayLike, alpha_: ArrayLike) -> FloatArray:
     """The executed command u = (1 − α) u_h + α u_r (eq. 6.11).
 
     Args:
@@ -65,10 +69,11 @@ def blend(u_h: np.ndarray, u_r: np.ndarray, alpha_: np.ndarray | float) -> np.nd
         (..., 6) blended commands.
     """
     a = np.asarray(alpha_, dtype=float)[..., None]
-    return (1.0 - a) * np.asarray(u_h, dtype=float) + a * np.asarray(u_r, dtype=float)
+    u: FloatArray = (1.0 - a) * np.asarray(u_h, dtype=float) + a * np.asarray(u_r, dtype=float)
+    return u
 
 
-def pad_goals(goal_sets: list[np.ndarray] | tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+def pad_goals(goal_sets: Sequence[ArrayLike]) -> tuple[FloatArray, BoolArray]:
     """Stack per-trial goal arrays into one padded batch (the one goal padding of replay and simulation).
 
     Args:
@@ -90,8 +95,8 @@ def pad_goals(goal_sets: list[np.ndarray] | tuple[np.ndarray, ...]) -> tuple[np.
     return goals, mask
 
 
-def assisted_command(u_h: np.ndarray, u_r: np.ndarray, alpha_: np.ndarray, active: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def assisted_command(u_h: ArrayLike, u_r: ArrayLike, alpha_: ArrayLike, active: ArrayLike | None = None
+                     ) -> tuple[FloatArray, FloatArray]:
     """One step of shared control: α (zero where not ``active``) and u = (1 − α) u_h + α u_r (eq. 6.11).
 
     Args:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from sa_cli.data import FloatArray, IntArray
 from sa_cli.errors import ConfigError, SchemaError
 
 SEGMENTS = ("reach", "grasp", "carry", "pour")
@@ -97,9 +98,9 @@ class BmiCalibration:
         rate_hz: sample rate of the calibration signal.
     """
 
-    mean: np.ndarray
-    components: np.ndarray
-    explained_variance_ratio: np.ndarray
+    mean: FloatArray
+    components: FloatArray
+    explained_variance_ratio: FloatArray
     speed_low: float
     speed_high: float
     switch_sigma: float
@@ -144,7 +145,7 @@ class BmiCalibration:
         return cal
 
 
-def calibrate(body: np.ndarray, rate_hz: float, cfg: BmiConfig | None = None) -> BmiCalibration:
+def calibrate(body: FloatArray, rate_hz: float, cfg: BmiConfig | None = None) -> BmiCalibration:
     """Fit the BMI map by PCA of a free-motion calibration session (§7, "calibration").
 
     Args:
@@ -190,20 +191,20 @@ def calibrate(body: np.ndarray, rate_hz: float, cfg: BmiConfig | None = None) ->
     )
 
 
-def control_signals(body: np.ndarray, cal: BmiCalibration) -> np.ndarray:
+def control_signals(body: FloatArray, cal: BmiCalibration) -> FloatArray:
     """C = A·(h − h̄) for every sample: (N, n_components)."""
     return (np.asarray(body, float) - cal.mean) @ cal.components.T
 
 
-def speed(component1: np.ndarray, cal: BmiCalibration) -> np.ndarray:
+def speed(component1: FloatArray, cal: BmiCalibration) -> FloatArray:
     """U: component 1 mapped from the calibrated range onto [0, 1] (clipped)."""
     span = cal.speed_high - cal.speed_low
     return np.clip((np.asarray(component1, float) - cal.speed_low) / span, 0.0, 1.0)
 
 
 def detect_switches(
-    component2: np.ndarray, threshold: float, rate_hz: float, refractory_s: float
-) -> np.ndarray:
+    component2: FloatArray, threshold: float, rate_hz: float, refractory_s: float
+) -> IntArray:
     """Indices of S events: upward crossings of `threshold`, at most one per `refractory_s`.
 
     Args:
@@ -225,7 +226,7 @@ def detect_switches(
     return np.asarray(events, dtype=np.int64)
 
 
-def execution_velocity(q: np.ndarray, waypoint: np.ndarray, u: float, nominal_speed: float) -> np.ndarray:
+def execution_velocity(q: FloatArray, waypoint: FloatArray, u: float, nominal_speed: float) -> FloatArray:
     """The execution law ν = (δ/τ)·U toward the next waypoint.
 
     δ = waypoint − q is the remaining displacement of the current piece and τ = ‖δ‖ / v its remaining
@@ -246,10 +247,11 @@ def execution_velocity(q: np.ndarray, waypoint: np.ndarray, u: float, nominal_sp
     if distance == 0.0:
         return np.zeros_like(delta)
     tau = distance / nominal_speed
-    return delta / tau * float(u)
+    nu: FloatArray = delta / tau * float(u)
+    return nu
 
 
-def nominal_speeds(q0: np.ndarray, segments: list[np.ndarray], cfg: BmiConfig) -> np.ndarray:
+def nominal_speeds(q0: FloatArray, segments: list[FloatArray], cfg: BmiConfig) -> FloatArray:
     """v per segment: its joint path length over `segment_durations_s` (pour: relative waypoints)."""
     speeds = []
     start = np.asarray(q0, float)
@@ -262,12 +264,13 @@ def nominal_speeds(q0: np.ndarray, segments: list[np.ndarray], cfg: BmiConfig) -
             start = waypoints[-1]
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         speeds.append(max(length, cfg.advance_distance) / cfg.segment_durations_s[index])
-    return np.minimum(np.asarray(speeds), cfg.max_joint_speed)
+    capped: FloatArray = np.minimum(np.asarray(speeds, dtype=float), cfg.max_joint_speed)
+    return capped
 
 
 def advance(
-    q: np.ndarray, waypoints: np.ndarray, index: int, u: float, nominal_speed: float, dt: float, cfg: BmiConfig
-) -> tuple[np.ndarray, int]:
+    q: FloatArray, waypoints: FloatArray, index: int, u: float, nominal_speed: float, dt: float, cfg: BmiConfig
+) -> tuple[FloatArray, int]:
     """One step of the execution law along a segment's waypoints.
 
     The step never overshoots a waypoint: it stops on it, and the waypoint is passed (index + 1) when
@@ -299,8 +302,8 @@ class ExecutionResult:
         segment_starts: sample index at which each segment began (-1 if never reached).
     """
 
-    q: np.ndarray
-    segment: np.ndarray
+    q: FloatArray
+    segment: IntArray
     switch_index: int
     segment_starts: tuple[int, ...]
 
@@ -320,7 +323,7 @@ class PiecewiseExecution:
         cfg: options.
     """
 
-    def __init__(self, q0: np.ndarray, segments: list[np.ndarray], rate_hz: float, cfg: BmiConfig) -> None:
+    def __init__(self, q0: FloatArray, segments: list[FloatArray], rate_hz: float, cfg: BmiConfig) -> None:
         if len(segments) != len(SEGMENTS):
             raise ConfigError(f"piecewise execution needs {len(SEGMENTS)} segments, got {len(segments)}")
         self.q = np.asarray(q0, float).copy()
@@ -357,10 +360,10 @@ class PiecewiseExecution:
 
 
 def execute_segments(
-    q0: np.ndarray,
-    segments: list[np.ndarray],
-    speed_signal: np.ndarray,
-    switch_events: np.ndarray,
+    q0: FloatArray,
+    segments: list[FloatArray],
+    speed_signal: FloatArray,
+    switch_events: IntArray,
     rate_hz: float,
     cfg: BmiConfig,
 ) -> ExecutionResult:
@@ -394,7 +397,7 @@ def execute_segments(
     return ExecutionResult(q=traj, segment=seg_of, switch_index=switch_index, segment_starts=tuple(starts))
 
 
-def lowpass(values: np.ndarray, rate_hz: float, cutoff_hz: float = 5.0, order: int = 2) -> np.ndarray:
+def lowpass(values: FloatArray, rate_hz: float, cutoff_hz: float = 5.0, order: int = 2) -> FloatArray:
     """Zero-phase Butterworth low-pass (`scipy.signal.butter` + `filtfilt`) along axis 0.
 
     Raises:
@@ -405,10 +408,10 @@ def lowpass(values: np.ndarray, rate_hz: float, cutoff_hz: float = 5.0, order: i
     padlen = 3 * max(len(a), len(b))
     if values.shape[0] <= padlen:
         raise SchemaError(f"signal of {values.shape[0]} samples is too short for the low-pass filter")
-    return signal.filtfilt(b, a, values, axis=0)
+    return np.asarray(signal.filtfilt(b, a, values, axis=0), dtype=float)
 
 
-def jerk_index(position: np.ndarray, rate_hz: float, cfg: BmiConfig | None = None) -> float:
+def jerk_index(position: FloatArray, rate_hz: float, cfg: BmiConfig | None = None) -> float:
     """Jerk index J = |Σ_k s'''(k)| of the end-effector position norm s = ‖x‖ (§7 analysis).
 
     s is low-passed first (2nd-order Butterworth at 5 Hz, zero-phase), then differentiated three times
@@ -434,14 +437,14 @@ def jerk_index(position: np.ndarray, rate_hz: float, cfg: BmiConfig | None = Non
     return float(abs(third[trim : third.shape[0] - trim].sum()))
 
 
-def first_switch_in(events: np.ndarray, start: int, stop: int) -> int:
+def first_switch_in(events: IntArray, start: int, stop: int) -> int:
     """The first S event index within [start, stop), or -1."""
     inside = events[(events >= start) & (events < stop)]
     return int(inside[0]) if inside.size else -1
 
 
 def pour_outcome(
-    pour_position: np.ndarray | None, bowls: np.ndarray, target: int, cfg: BmiConfig
+    pour_position: FloatArray | None, bowls: FloatArray, target: int, cfg: BmiConfig
 ) -> tuple[bool, float, int]:
     """Score a pour: success when S put the cup within `success_radius_m` (horizontally) of the target bowl.
 

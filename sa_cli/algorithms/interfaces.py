@@ -16,10 +16,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from sa_cli.data import BoolArray, FloatArray, IntArray, JsonDict, StrArray
 from sa_cli.errors import ConfigError
 
 DOFS: tuple[str, ...] = ("vx", "vy", "vz", "wx", "wy", "wz", "gripper")
@@ -37,7 +38,7 @@ class Mode:
     dofs: tuple[str, ...]
 
     @property
-    def mask(self) -> np.ndarray:
+    def mask(self) -> BoolArray:
         """Boolean mask (7,) over `DOFS`."""
         return np.array([d in self.dofs for d in DOFS], dtype=bool)
 
@@ -69,11 +70,11 @@ class Layout:
         return tuple(m.name for m in self.modes)
 
     @property
-    def masks(self) -> np.ndarray:
+    def masks(self) -> BoolArray:
         """Boolean (n_modes, 7) table of per-mode DoF masks."""
         return np.stack([m.mask for m in self.modes])
 
-    def twist_mask(self, mode: np.ndarray | int) -> np.ndarray:
+    def twist_mask(self, mode: ArrayLike) -> BoolArray:
         """Per-step boolean mask over the six twist DoFs for mode index/indices `mode`.
 
         A mode index outside the layout (e.g. -1 for "unknown") gives an all-True mask: nothing is
@@ -85,27 +86,42 @@ class Layout:
         Returns:
             bool array of shape ``np.shape(mode) + (6,)``.
         """
-        mode = np.asarray(mode, dtype=np.int64)
+        m = np.asarray(mode, dtype=np.int64)
         table = np.vstack([self.masks[:, :TWIST_DOFS], np.ones((1, TWIST_DOFS), dtype=bool)])
-        idx = np.where((mode >= 0) & (mode < self.n_modes), mode, self.n_modes)
-        return table[idx]
+        idx = np.where((m >= 0) & (m < self.n_modes), m, self.n_modes)
+        out: BoolArray = table[idx]
+        return out
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], name: str | None = None) -> Layout:
+    def from_mapping(cls, data: Mapping[str, object], name: str | None = None) -> Layout:
         """Parse the TOML form: ``name = "..."`` and ``[[mode]]`` tables with ``name`` and ``dofs``.
 
         Raises:
-            ConfigError: missing keys or unknown DoFs.
+            ConfigError: missing keys, a table or list where another type is due, or unknown DoFs.
         """
         try:
-            modes = tuple(Mode(str(m["name"]), tuple(str(d) for d in m["dofs"])) for m in data["mode"])
+            modes = tuple(_mode(m) for m in _items(data["mode"], "mode"))
             return cls(name=str(data.get("name", name or "")), modes=modes)
         except (KeyError, TypeError) as exc:
             raise ConfigError(f"layout {name or data.get('name', '?')!r}: missing or bad key {exc}") from None
 
-    def to_mapping(self) -> dict[str, Any]:
+    def to_mapping(self) -> JsonDict:
         """The TOML form of this layout (inverse of `from_mapping`)."""
         return {"name": self.name, "mode": [{"name": m.name, "dofs": list(m.dofs)} for m in self.modes]}
+
+
+def _items(value: object, key: str) -> Sequence[object]:
+    """A TOML array (list or tuple), else TypeError naming `key`."""
+    if not isinstance(value, list | tuple):
+        raise TypeError(key)
+    return value
+
+
+def _mode(table: object) -> Mode:
+    """One ``[[mode]]`` table: ``name`` and ``dofs``."""
+    if not isinstance(table, Mapping):
+        raise TypeError("mode")
+    return Mode(str(table["name"]), tuple(str(d) for d in _items(table["dofs"], "dofs")))
 
 
 def _layout(name: str, modes: Sequence[tuple[str, Sequence[str]]]) -> Layout:
@@ -139,7 +155,7 @@ def layout(name: str) -> Layout:
         raise ConfigError(f"unknown interface layout {name!r} (known: {', '.join(MODE_LAYOUTS)})") from None
 
 
-def project(u: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def project(u: FloatArray, mask: BoolArray) -> FloatArray:
     """Project a command onto the DoFs of the active mode: zero every component outside `mask`.
 
     Args:
@@ -188,7 +204,7 @@ class SnpThresholds:
             )
 
 
-def classify_pressure(p: np.ndarray | float, thresholds: SnpThresholds) -> np.ndarray:
+def classify_pressure(p: ArrayLike, thresholds: SnpThresholds) -> IntArray:
     """Classify Sip-N-Puff pressure readings (DESIGN §3).
 
     ``|p| <= epsilon`` → none; ``epsilon < |p| <= soft`` → soft sip (p > 0) / soft puff (p < 0);
@@ -201,21 +217,21 @@ def classify_pressure(p: np.ndarray | float, thresholds: SnpThresholds) -> np.nd
     Returns:
         int array (shape of `p`) of indices into `SNP_LABELS`.
     """
-    p = np.asarray(p, dtype=float)
-    a = np.abs(p)
-    sip = p > 0
-    out = np.zeros(p.shape, dtype=np.int64)
+    pa = np.asarray(p, dtype=float)
+    a = np.abs(pa)
+    sip = pa > 0
+    out = np.zeros(pa.shape, dtype=np.int64)
     soft = (a > thresholds.epsilon) & (a <= thresholds.soft)
     dead = (a > thresholds.soft) & (a < thresholds.hard)
     hard = a >= thresholds.hard
     out[soft] = np.where(sip[soft], 1, 2)
     out[dead] = 3
     out[hard] = np.where(sip[hard], 4, 5)
-    out[~np.isfinite(p)] = 0
+    out[~np.isfinite(pa)] = 0
     return out
 
 
-def _best_cut(low: np.ndarray, high: np.ndarray) -> float | None:
+def _best_cut(low: FloatArray, high: FloatArray) -> float | None:
     """The threshold c minimising misclassifications of `low` (want <= c) and `high` (want > c).
 
     Ties between equally good cuts are broken by the widest margin (midpoint of the emptiest gap).
@@ -237,7 +253,7 @@ def _best_cut(low: np.ndarray, high: np.ndarray) -> float | None:
     return float(cands[best[int(np.argmax(gaps))]])
 
 
-def calibrate_snp(pressure: np.ndarray, prompted_labels: Sequence[str] | np.ndarray) -> SnpThresholds:
+def calibrate_snp(pressure: ArrayLike, prompted_labels: Sequence[str] | StrArray) -> SnpThresholds:
     """Fit a user's Sip-N-Puff thresholds from a prompted calibration session.
 
     Each pressure sample carries the prompted (or classified) label. On |p| the classes are ordered

@@ -15,8 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from sa_cli.algorithms.rotations import quat_multiply, rotation_vector
+from sa_cli.data import FloatArray
 from sa_cli.errors import ConfigError
 
 __all__ = ["PolicyConfig", "autonomy_commands", "quat_multiply", "rotation_vector", "saturate"]
@@ -44,7 +46,7 @@ class PolicyConfig:
                 raise ConfigError(f"policy.{name} must be >= 0, got {getattr(self, name)}")
 
 
-def saturate(v: np.ndarray, limit: float) -> np.ndarray:
+def saturate(v: FloatArray, limit: float) -> FloatArray:
     """Scale vectors (last axis) down to norm `limit` when longer; shorter ones are unchanged."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     scale = np.where(n > limit, limit / np.where(n > 0, n, 1.0), 1.0)
@@ -52,12 +54,12 @@ def saturate(v: np.ndarray, limit: float) -> np.ndarray:
 
 
 def autonomy_commands(
-    x: np.ndarray,
-    q: np.ndarray,
-    goals: np.ndarray,
-    goal_mask: np.ndarray | None,
+    x: ArrayLike,
+    q: ArrayLike,
+    goals: ArrayLike,
+    goal_mask: ArrayLike | None,
     cfg: PolicyConfig,
-) -> np.ndarray:
+) -> FloatArray:
     """The potential-field twist u_r^g toward every goal g (DESIGN §3).
 
     Args:
@@ -70,23 +72,22 @@ def autonomy_commands(
     Returns:
         (..., G, 6) twists (vx, vy, vz, wx, wy, wz); rows of masked goals are 0.
     """
-    x = np.asarray(x, dtype=float)
-    goals = np.asarray(goals, dtype=float)
-    gpos = goals[..., :3]
-    gq = goals[..., 3:7]
-    if goal_mask is None:
-        goal_mask = np.ones(gpos.shape[:-1], dtype=bool)
-    diff_to_goal = gpos - x[..., None, :]  # (..., G, 3)
+    xa = np.asarray(x, dtype=float)
+    ga = np.asarray(goals, dtype=float)
+    gpos = ga[..., :3]
+    gq = ga[..., 3:7]
+    mask = np.ones(gpos.shape[:-1], dtype=bool) if goal_mask is None else np.asarray(goal_mask, dtype=bool)
+    diff_to_goal = gpos - xa[..., None, :]  # (..., G, 3)
     attract = saturate(cfg.k_a * diff_to_goal, cfg.v_max)
     # Repulsion away from each goal o (computed once per o, then summed over the others).
     away = -diff_to_goal  # x - x_o
     rho = np.linalg.norm(away, axis=-1)
     rho_s = np.maximum(rho, cfg.rho_min)
     unit = np.where((rho > cfg.rho_min)[..., None], away / rho_s[..., None], 0.0)
-    mag = np.where((rho < cfg.rho0) & goal_mask, cfg.eta * (1.0 / rho_s - 1.0 / cfg.rho0) / rho_s**2, 0.0)
+    mag = np.where((rho < cfg.rho0) & mask, cfg.eta * (1.0 / rho_s - 1.0 / cfg.rho0) / rho_s**2, 0.0)
     rep_o = saturate(mag[..., None] * unit, cfg.v_max)  # (..., G, 3)
     rep_others = rep_o.sum(axis=-2, keepdims=True) - rep_o
     v = saturate(attract + rep_others, cfg.v_max)
     omega = saturate(cfg.k_omega * rotation_vector(np.asarray(q, dtype=float)[..., None, :], gq), cfg.omega_max)
     out = np.concatenate([v, omega], axis=-1)
-    return np.where(goal_mask[..., None], out, 0.0)
+    return np.where(mask[..., None], out, 0.0)

@@ -9,16 +9,20 @@ against `scipy` (tests/test_rotations.py). `quat_from_matrix` is the exception: 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from sa_cli.data import FloatArray
 
 _CONJ = np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-def _norm(v: np.ndarray) -> np.ndarray:
+def _norm(v: FloatArray) -> FloatArray:
     """Euclidean norm of the last axis, kept as a trailing axis of length 1."""
-    return np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    out: FloatArray = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    return out
 
 
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def quat_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Hamilton product a ⊗ b of (x, y, z, w) quaternions (broadcasting)."""
     ax, ay, az, aw = np.moveaxis(np.asarray(a, float), -1, 0)
     bx, by, bz, bw = np.moveaxis(np.asarray(b, float), -1, 0)
@@ -33,47 +37,47 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
+def quat_conjugate(q: ArrayLike) -> FloatArray:
     """Conjugate (= inverse for unit quaternions) of (..., 4) quaternions."""
     out = np.array(q, dtype=float, copy=True)
     out[..., :3] *= -1.0
     return out
 
 
-def quat_from_yaw(yaw: float) -> np.ndarray:
+def quat_from_yaw(yaw: float) -> FloatArray:
     """Unit quaternion of a rotation by `yaw` (rad) about z."""
     return np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
 
 
-def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
+def quat_from_rotvec(r: ArrayLike) -> FloatArray:
     """Unit quaternion (x, y, z, w) of a rotation vector (axis × angle, rad), shape (..., 3) → (..., 4)."""
-    r = np.asarray(r, dtype=float)
-    angle = _norm(r)
+    rv = np.asarray(r, dtype=float)
+    angle = _norm(rv)
     half = 0.5 * angle
     # sin(θ/2)/θ, with its Taylor series near zero.
     small = angle < 1e-8
     scale = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
-    return np.concatenate([r * scale, np.cos(half)], axis=-1)
+    return np.concatenate([rv * scale, np.cos(half)], axis=-1)
 
 
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+def quat_to_rotvec(q: ArrayLike) -> FloatArray:
     """Rotation vector (..., 3) of unit quaternions (..., 4), taking the shortest rotation (angle ≤ π)."""
-    q = np.asarray(q, dtype=float)
-    q = np.where(q[..., 3:4] < 0.0, -q, q)
-    vec = q[..., :3]
+    qa = np.asarray(q, dtype=float)
+    qa = np.where(qa[..., 3:4] < 0.0, -qa, qa)
+    vec = qa[..., :3]
     s = _norm(vec)
-    angle = 2.0 * np.arctan2(s, q[..., 3:4])
+    angle = 2.0 * np.arctan2(s, qa[..., 3:4])
     small = s < 1e-12
     scale = np.where(small, 2.0, angle / np.where(small, 1.0, s))
     return vec * scale
 
 
-def quat_from_rpy(rpy: np.ndarray) -> np.ndarray:
+def quat_from_rpy(rpy: ArrayLike) -> FloatArray:
     """Quaternion of fixed-axis roll, pitch, yaw (rad; R = Rz(yaw) Ry(pitch) Rx(roll)), (..., 3) → (..., 4)."""
-    rpy = np.asarray(rpy, dtype=float)
-    cr, sr = np.cos(rpy[..., 0] / 2), np.sin(rpy[..., 0] / 2)
-    cp, sp = np.cos(rpy[..., 1] / 2), np.sin(rpy[..., 1] / 2)
-    cy, sy = np.cos(rpy[..., 2] / 2), np.sin(rpy[..., 2] / 2)
+    e = np.asarray(rpy, dtype=float)
+    cr, sr = np.cos(e[..., 0] / 2), np.sin(e[..., 0] / 2)
+    cp, sp = np.cos(e[..., 1] / 2), np.sin(e[..., 1] / 2)
+    cy, sy = np.cos(e[..., 2] / 2), np.sin(e[..., 2] / 2)
     return np.stack(
         [
             sr * cp * cy - cr * sp * sy,
@@ -85,7 +89,7 @@ def quat_from_rpy(rpy: np.ndarray) -> np.ndarray:
     )
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+def quat_to_matrix(q: ArrayLike) -> FloatArray:
     """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
     x, y, z, w = np.moveaxis(np.asarray(q, float), -1, 0)
     return np.stack(
@@ -98,22 +102,23 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def quat_from_matrix(m: np.ndarray) -> np.ndarray:
+def quat_from_matrix(m: ArrayLike) -> FloatArray:
     """Unit quaternions (..., 4) of rotation matrices (..., 3, 3) (`scipy`'s conversion)."""
     from scipy.spatial.transform import Rotation  # heavy; only the grasp executor needs it
 
-    return Rotation.from_matrix(m).as_quat()
+    return np.asarray(Rotation.from_matrix(m).as_quat(), dtype=float)
 
 
-def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def quat_angle(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Rotation angle (rad) between (…, 4) unit quaternions."""
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
-    rel = quat_multiply(b * _CONJ, a)
-    return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), np.abs(rel[..., 3]))
+    qa = np.asarray(a, float)
+    qb = np.asarray(b, float)
+    rel = quat_multiply(qb * _CONJ, qa)
+    angle: FloatArray = 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), np.abs(rel[..., 3]))
+    return angle
 
 
-def rotation_vector(q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
+def rotation_vector(q_from: FloatArray, q_to: FloatArray) -> FloatArray:
     """Axis-angle vector (rad) of the shortest rotation taking orientation `q_from` to `q_to` (base frame).
 
     That is axis_angle(q_to ⊗ q_from⁻¹). Quaternions are (x, y, z, w), normalised here; a quaternion of

@@ -63,7 +63,8 @@ def fit_beta(
 ) -> None:
     """Fit β* of RBII-2 per subject (min mean log-loss over its training trials, eq. 6.8–6.9).
 
-    Writes OUT (subject, group, interface, beta, logloss, n_trials, n_steps, ci_low, ci_high, at_bound),
+    Writes OUT (subject, group, interface, beta, logloss, n_trials, n_steps, ci_low, ci_high, at_bound, ...,
+    ci_note: why an interval is n/a),
     OUT_curves.csv (the log-loss curve over the β grid) and, with --compare, OUT_compare.csv.
     Options of the fit: --set fit_beta.grid_points=61, fit_beta.bootstrap=2000, ...; of RBII-2:
     --set rbii.delta=0.05 (see docs/personalization.md).
@@ -109,12 +110,18 @@ def fit_beta(
     else:
         info(f"fitted {len(result.betas)} subject(s) → {result.outputs['betas']}")
         echo(f"{'subject':<12} {'beta':>9} {'95% CI':>21} {'log-loss':>9} {'trials':>6}  bound")
+        notes: dict[str, list[str]] = {}
         for row in result.betas.itertuples(index=False):
             ci = f"[{row.ci_low:.3g}, {row.ci_high:.3g}]"
+            if row.ci_note:
+                ci = "n/a"
+                notes.setdefault(str(row.ci_note), []).append(clean(row.subject, newlines=False))
             echo(
                 f"{clean(row.subject, newlines=False):<12} {row.beta:>9.4g} {ci:>21} {row.logloss:>9.4f} "
                 f"{row.n_trials:>6}  {'yes' if row.at_bound else ''}"
             )
+        for note, subjects in notes.items():
+            echo(f"95% CI {note}: {', '.join(subjects)}")
         rec = compare_test_record(result.compare)
         if rec is not None:
             echo(

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from collections.abc import Callable, Hashable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -163,8 +163,8 @@ def _describe(trials: Sequence[Any], attr: str) -> str:
 
 
 def _fit_part_job(
-    job: tuple[Mapping[Hashable, Sequence[Any]], InferenceConfig, RationalityConfig],
-) -> tuple[dict[Hashable, BetaFit], list[tuple[type[Warning], str]]]:
+    job: tuple[Mapping[str, Sequence[Trial]], InferenceConfig, RationalityConfig],
+) -> tuple[dict[str, BetaFit], list[tuple[type[Warning], str]]]:
     part, cfg, rcfg = job
     with warnings.catch_warnings(record=True) as caught:  # a worker's warnings are the parent's to print
         warnings.simplefilter("default")
@@ -196,7 +196,7 @@ def fit_subjects(
     keys = list(training)
     ex = resolve(workers, executor)
     if not ex.parallel or len(keys) <= 1:
-        return fit_betas(training, cfg, rcfg, on_progress=on_progress)  # type: ignore[return-value]
+        return fit_betas(training, cfg, rcfg, on_progress=on_progress)
     n = len(keys) if ex.kind == "dask" else min(ex.workers, len(keys))
     bounds = np.linspace(0, len(keys), n + 1).round().astype(int)
     parts = [keys[bounds[i]:bounds[i + 1]] for i in range(n)]
@@ -207,8 +207,9 @@ def fit_subjects(
         if on_progress is not None:
             on_progress(int(bounds[finished[0]]), len(keys))
 
-    jobs = [({k: training[k] for k in part}, cfg, rcfg) for part in parts]
-    out: dict[Hashable, BetaFit] = {}
+    jobs: list[tuple[Mapping[str, Sequence[Trial]], InferenceConfig, RationalityConfig]] = [
+        ({k: training[k] for k in part}, cfg, rcfg) for part in parts]
+    out: dict[str, BetaFit] = {}
     for fits, caught in map_ordered(_fit_part_job, jobs, ex, on_done=advance):
         out.update(fits)
         for category, message in caught:
@@ -275,7 +276,8 @@ def fit_beta_trials(
         detail = "; ".join(f"{s}: {r}" for s, r in skipped[:3])
         raise SchemaError(f"no subject could be fitted{': ' + detail if detail else ''}")
 
-    rows, curve_rows = [], []
+    rows: list[dict[str, object]] = []
+    curve_rows: list[dict[str, object]] = []
     for subject, fit in fits.items():
         items = by_subject[subject]
         rows.append({

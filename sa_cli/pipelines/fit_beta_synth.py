@@ -119,7 +119,14 @@ def rational_subjects(
     n_training: int = 10,
     n_heldout: int = 0,
     heldout_stage: str = "teleop",
-    **kwargs: object,
+    cfg: InferenceConfig | None = None,
+    n_steps: int = 600,
+    n_goals: int = 4,
+    n_directions: int = 16,
+    input_every: int = 1,
+    speed: float = 0.1,
+    radius: float = 0.5,
+    group: str = "uninjured",
 ) -> list[Trial]:
     """Training (and held-out) trials of several synthetic subjects, subject i with true β `betas[i]`.
 
@@ -129,7 +136,8 @@ def rational_subjects(
         n_training: training trials per subject.
         n_heldout: trials per subject in `heldout_stage`.
         heldout_stage: stage of the held-out trials.
-        **kwargs: passed to `rational_trial`.
+        cfg / n_steps / n_goals / n_directions / input_every / speed / radius / group: passed to
+            `rational_trial`.
 
     Returns:
         All trials, subject by subject.
@@ -140,5 +148,9 @@ def rational_subjects(
         subject = f"s{i + 1:02d}"
         for k in range(n_training + n_heldout):
             stage = "training" if k < n_training else heldout_stage
-            trials.append(rational_trial(float(beta), rng, subject=subject, stage=stage, trial=k, **kwargs))
+            trials.append(rational_trial(
+                float(beta), rng, cfg=cfg, n_steps=n_steps, n_goals=n_goals, n_directions=n_directions,
+                input_every=input_every, speed=speed, radius=radius, subject=subject, group=group, stage=stage,
+                trial=k,
+            ))
     return trials

@@ -11,20 +11,17 @@ Entry points:
 
 from __future__ import annotations
 
-import numpy as np
-
 from sa_cli.algorithms.inference import amnesic, logged, memory, peers, rbii  # noqa: F401  (register the methods)
 from sa_cli.algorithms.inference.base import (
     METHODS,
+    FeatureMethod,
+    Features,
+    LossMethod,
     Method,
     MethodParams,
-    MethodResult,
-    StepInput,
-    StepOutput,
-    Stepper,
+    ParamsMapping,
     get_method,
     register,
-    top_two,
 )
 from sa_cli.algorithms.inference.batch import TrialBatch
 from sa_cli.algorithms.inference.config import (
@@ -37,13 +34,15 @@ from sa_cli.algorithms.inference.config import (
     RbiiConfig,
 )
 from sa_cli.algorithms.inference.online import OnlineEstimator
+from sa_cli.algorithms.inference.result import MethodResult, finish, run_by_steps, top_two
+from sa_cli.algorithms.inference.steps import StepInput, StepOutput, Stepper
 
 
 def run_method(
     name: str,
     batch: TrialBatch,
     cfg: InferenceConfig | None = None,
-    params: MethodParams | dict[str, np.ndarray] | None = None,
+    params: MethodParams | ParamsMapping | None = None,
 ) -> MethodResult:
     """Run the registered method `name` over every trial and step of `batch`.
 
@@ -65,8 +64,8 @@ def run_method(
 
 
 __all__ = [
-    "METHODS", "AmnesicConfig", "ArgallBayesConfig", "DftConfig", "InferenceConfig", "JavdaniConfig",
-    "MemoryConfig", "Method", "MethodParams", "MethodResult",
-    "OnlineEstimator", "RbiiConfig", "StepInput", "StepOutput", "Stepper", "TrialBatch", "get_method",
-    "register", "run_method", "top_two",
+    "METHODS", "AmnesicConfig", "ArgallBayesConfig", "DftConfig", "FeatureMethod", "Features", "InferenceConfig",
+    "JavdaniConfig", "LossMethod", "MemoryConfig", "Method", "MethodParams", "MethodResult", "OnlineEstimator",
+    "ParamsMapping", "RbiiConfig", "StepInput", "StepOutput", "Stepper", "TrialBatch", "finish", "get_method",
+    "register", "run_by_steps", "run_method", "top_two",
 ]

@@ -10,20 +10,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sa_cli.algorithms.inference.base import (
-    MethodParams,
-    MethodResult,
-    StepInput,
-    StepOutput,
-    distances,
-    finish,
-    register,
-)
+from sa_cli.algorithms.inference.base import MethodParams, distances, register
 from sa_cli.algorithms.inference.batch import TrialBatch
 from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.algorithms.inference.result import MethodResult, finish
+from sa_cli.algorithms.inference.steps import StepInput, StepOutput
+from sa_cli.data import BoolArray, FloatArray
 
 
-def amnesic_scores(d: np.ndarray, max_distance: float) -> np.ndarray:
+def amnesic_scores(d: FloatArray, max_distance: float) -> FloatArray:
     """Eq. 6.13: c(g) = max(0, 1 − d/D) for distances d (any shape)."""
     return np.maximum(0.0, 1.0 - d / max_distance)
 
@@ -32,8 +27,8 @@ def amnesic_scores(d: np.ndarray, max_distance: float) -> np.ndarray:
 class AmnesicStepper:
     """Per-step Amnesic estimator (stateless apart from the goals)."""
 
-    goals: np.ndarray
-    goal_mask: np.ndarray
+    goals: FloatArray
+    goal_mask: BoolArray
     max_distance: float
 
     def step(self, obs: StepInput) -> StepOutput:
@@ -49,7 +44,7 @@ class Amnesic:
     probabilistic = False
 
     def start(
-        self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams
+        self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams
     ) -> AmnesicStepper:
         """A per-step estimator."""
         return AmnesicStepper(np.asarray(goals, float), np.asarray(goal_mask, bool), cfg.amnesic.max_distance)

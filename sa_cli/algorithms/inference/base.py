@@ -17,18 +17,27 @@ look methods up by name).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, TypeVar, runtime_checkable
+from typing import Protocol, TypeVar, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from sa_cli.algorithms.inference.batch import TrialBatch
+from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.algorithms.inference.result import MethodResult as MethodResult
+from sa_cli.algorithms.inference.result import finish as finish
+from sa_cli.algorithms.inference.result import run_by_steps as run_by_steps
+from sa_cli.algorithms.inference.result import top_two as top_two
+from sa_cli.algorithms.inference.steps import StepInput as StepInput
+from sa_cli.algorithms.inference.steps import StepOutput as StepOutput
+from sa_cli.algorithms.inference.steps import Stepper as Stepper
 from sa_cli.data import BoolArray, FloatArray, IntArray
 from sa_cli.errors import ConfigError
 
-if TYPE_CHECKING:
-    from sa_cli.algorithms.inference.batch import TrialBatch
-    from sa_cli.algorithms.inference.config import InferenceConfig
+ParamsMapping = Mapping[str, ArrayLike | None]
+"""Per-element parameter overrides by name (``beta``, ``kappa``, ``delta``, ``confusion``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,13 +49,13 @@ class MethodParams:
     (validated by that method).
     """
 
-    beta: np.ndarray | None = None
-    kappa: np.ndarray | None = None
-    delta: np.ndarray | None = None
-    confusion: np.ndarray | None = None
+    beta: FloatArray | None = None
+    kappa: FloatArray | None = None
+    delta: FloatArray | None = None
+    confusion: FloatArray | None = None
 
     @classmethod
-    def coerce(cls, params: MethodParams | dict | None) -> MethodParams:
+    def coerce(cls, params: MethodParams | ParamsMapping | None) -> MethodParams:
         """Accept a `MethodParams`, a dict with keys beta/kappa/delta/confusion, or None."""
         if params is None:
             return cls()
@@ -57,16 +66,16 @@ class MethodParams:
             raise ConfigError(f"unknown method parameter(s): {', '.join(sorted(unknown))}")
         return cls(**{k: None if v is None else np.asarray(v, dtype=float) for k, v in params.items()})
 
-    def per_element(self, name: str, default: float, b: int) -> np.ndarray:
+    def per_element(self, name: str, default: float, b: int) -> FloatArray:
         """The (B,) array for parameter `name` (the override or `default` repeated).
 
         Raises:
             ConfigError: the override does not have shape (B,) or holds non-finite values.
         """
-        value = getattr(self, name)
-        if value is None:
+        override = getattr(self, name)
+        if override is None:
             return np.full(b, float(default))
-        value = np.asarray(value, dtype=float)
+        value = np.asarray(override, dtype=float)
         if value.ndim == 0:
             value = np.full(b, float(value))
         if value.shape != (b,):
@@ -76,52 +85,6 @@ class MethodParams:
         return value
 
 
-@dataclass(frozen=True, eq=False)
-class MethodResult:
-    """Per-step output of one method over a batch.
-
-    Attributes:
-        probs_or_scores: (B, T, G) goal probabilities (or Amnesic scores); 0 for padding goals/steps.
-        predicted_goal: (B, T) int g* (-1 at padding steps or when a trial has no goals).
-        confidence: (B, T) C = top − second (eq. 6.6; 1 with a single goal; 0 at padding).
-        probabilistic: whether `probs_or_scores` are probabilities (log-loss is defined).
-        log_probs: (B, T, G) natural-log probabilities (-inf for padding goals) when probabilistic.
-    """
-
-    probs_or_scores: np.ndarray
-    predicted_goal: np.ndarray
-    confidence: np.ndarray
-    probabilistic: bool
-    log_probs: np.ndarray | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class StepInput:
-    """One step of observations for B trials: x (B,3), q (B,4), u_h (B,6), dof_mask (B,6) bool, active (B,)."""
-
-    x: np.ndarray
-    q: np.ndarray
-    u_h: np.ndarray
-    dof_mask: np.ndarray
-    active: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class StepOutput:
-    """One step of outputs for B trials: scores (B,G) and, for probabilistic methods, log_probs (B,G)."""
-
-    scores: np.ndarray
-    log_probs: np.ndarray | None = None
-
-
-class Stepper(Protocol):
-    """A stateful per-step estimator over a batch (created by `Method.start`)."""
-
-    def step(self, obs: StepInput) -> StepOutput:
-        """Advance every active trial by one step."""
-        ...
-
-
 class Method(Protocol):
     """What every inference method provides (see the module docstring)."""
 
@@ -129,7 +92,7 @@ class Method(Protocol):
     probabilistic: bool
 
     def start(
-        self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams
+        self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams
     ) -> Stepper:
         """A fresh per-step estimator for B trials with goals (B,G,7) and goal_mask (B,G)."""
         ...
@@ -212,16 +175,16 @@ def get_method(name: str) -> Method:
 # ----------------------------------------------------------------------------------------------
 
 
-def logsumexp(a: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
+def logsumexp(a: FloatArray, axis: int = -1, keepdims: bool = False) -> FloatArray:
     """log Σ exp(a) along `axis`, exact for -inf entries (an all -inf slice gives -inf, no warning)."""
     m = np.max(a, axis=axis, keepdims=True)
     m_safe = np.where(np.isfinite(m), m, 0.0)
     with np.errstate(divide="ignore"):
-        out = np.log(np.sum(np.exp(a - m_safe), axis=axis, keepdims=True)) + m_safe
+        out: FloatArray = np.log(np.sum(np.exp(a - m_safe), axis=axis, keepdims=True)) + m_safe
     return out if keepdims else np.squeeze(out, axis=axis)
 
 
-def log_normalize(log_w: np.ndarray, goal_mask: np.ndarray) -> np.ndarray:
+def log_normalize(log_w: FloatArray, goal_mask: BoolArray) -> FloatArray:
     """Normalise log-weights over the goals (last axis): log w − log Σ w, -inf at padding goals.
 
     A slice whose weights all underflow (possible only for absurd inputs) becomes uniform over the
@@ -236,78 +199,13 @@ def log_normalize(log_w: np.ndarray, goal_mask: np.ndarray) -> np.ndarray:
     return np.where(bad, uniform_log(goal_mask), out)
 
 
-def uniform_log(goal_mask: np.ndarray) -> np.ndarray:
+def uniform_log(goal_mask: BoolArray) -> FloatArray:
     """The uniform log-belief over the valid goals (last axis): −log n, −inf at padding goals."""
     n = np.maximum(goal_mask.sum(axis=-1, keepdims=True), 1)
     return np.where(goal_mask, -np.log(n), -np.inf)
 
 
-def top_two(scores: np.ndarray, goal_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """g* = argmax over valid goals (lowest index on ties; -1 with no goal) and C = top − second.
-
-    C is 1 when a trial has exactly one goal and 0 when it has none (eq. 6.6).
-
-    Args:
-        scores: (..., G) probabilities or scores.
-        goal_mask: (..., G) bool.
-
-    Returns:
-        (predicted (...,) int64, confidence (...,) float).
-    """
-    masked = np.where(goal_mask, scores, -np.inf)
-    n = goal_mask.sum(axis=-1)
-    pred = np.argmax(masked, axis=-1)
-    if masked.shape[-1] >= 2:
-        part = -np.partition(-masked, 1, axis=-1)
-        top, second = part[..., 0], part[..., 1]
-    else:
-        top = masked[..., 0] if masked.shape[-1] else np.zeros(masked.shape[:-1])
-        second = np.full_like(top, -np.inf)
-    with np.errstate(invalid="ignore"):
-        conf = np.where(n >= 2, top - second, np.where(n == 1, 1.0, 0.0))
-    pred = np.where(n >= 1, pred, -1).astype(np.int64)
-    return pred, conf.astype(float)
-
-
-def distances(x: np.ndarray, goals: np.ndarray) -> np.ndarray:
+def distances(x: FloatArray, goals: FloatArray) -> FloatArray:
     """d(g) = ‖x_g − x‖: x (..., 3), goals (..., G, 7 or 3) → (..., G)."""
-    return np.linalg.norm(goals[..., :3] - x[..., None, :], axis=-1)
-
-
-def run_by_steps(
-    start: Callable[[], Stepper], batch: TrialBatch, probabilistic: bool
-) -> MethodResult:
-    """Generic batched run: drive a `Stepper` over the batch's time axis in lock-step.
-
-    Args:
-        start: creates the stepper for this batch.
-        batch: the padded batch.
-        probabilistic: whether the stepper returns log-probabilities.
-
-    Returns:
-        The `MethodResult` (padding steps zeroed).
-    """
-    stepper = start()
-    b, t_len, g = batch.n_trials, batch.n_steps_max, batch.n_goals_max
-    scores = np.zeros((b, t_len, g))
-    logs = np.full((b, t_len, g), -np.inf) if probabilistic else None
-    for k in range(t_len):
-        out = stepper.step(batch.step_input(k))
-        scores[:, k] = out.scores
-        if logs is not None and out.log_probs is not None:
-            logs[:, k] = out.log_probs
-    return finish(scores, logs, batch, probabilistic)
-
-
-def finish(
-    scores: np.ndarray, log_probs: np.ndarray | None, batch: TrialBatch, probabilistic: bool
-) -> MethodResult:
-    """Zero padding, compute g* and C, and pack a `MethodResult`."""
-    mask = batch.goal_mask[:, None, :] & batch.valid[:, :, None]
-    scores = np.where(mask, scores, 0.0)
-    pred, conf = top_two(scores, np.broadcast_to(batch.goal_mask[:, None, :], scores.shape))
-    pred = np.where(batch.valid, pred, -1)
-    conf = np.where(batch.valid, conf, 0.0)
-    if log_probs is not None:
-        log_probs = np.where(mask, log_probs, -np.inf)
-    return MethodResult(scores, pred, conf, probabilistic, log_probs if probabilistic else None)
+    d: FloatArray = np.linalg.norm(goals[..., :3] - x[..., None, :], axis=-1)
+    return d

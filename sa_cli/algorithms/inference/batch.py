@@ -1,20 +1,22 @@
 """`TrialBatch`: B trials padded to a common length and goal count, with masks, for lock-step inference.
 
-Trials are duck-typed (anything with the `Trial` fields ``t, x, q, u_h, mode, goals, true_goal`` and
-``info.interface``), so this module imports nothing from `sa_cli.replay` (DESIGN §1).
+Trials are `sa_cli.data.Trial` (the leaf data contract; read through the fields ``t, x, q, u_h, mode,
+goals, true_goal, belief`` and ``info.interface``), so this module imports nothing from `sa_cli.replay`
+(DESIGN §1).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from sa_cli.algorithms.blending import pad_goals
-from sa_cli.algorithms.inference.base import StepInput
+from sa_cli.algorithms.inference.steps import StepInput
 from sa_cli.algorithms.interfaces import MODE_LAYOUTS, Layout
+from sa_cli.data import BoolArray, FloatArray, IntArray, Trial
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,18 +35,18 @@ class TrialBatch:
             logged none; None when no trial of the batch did (read by the ``logged`` method).
     """
 
-    t: np.ndarray
-    x: np.ndarray
-    q: np.ndarray
-    u_h: np.ndarray
-    dof_mask: np.ndarray
-    valid: np.ndarray
-    goals: np.ndarray
-    goal_mask: np.ndarray
-    true_goal: np.ndarray
-    n_steps: np.ndarray
-    n_goals: np.ndarray
-    belief: np.ndarray | None = None
+    t: FloatArray
+    x: FloatArray
+    q: FloatArray
+    u_h: FloatArray
+    dof_mask: BoolArray
+    valid: BoolArray
+    goals: FloatArray
+    goal_mask: BoolArray
+    true_goal: IntArray
+    n_steps: IntArray
+    n_goals: IntArray
+    belief: FloatArray | None = None
 
     @property
     def n_trials(self) -> int:
@@ -62,53 +64,57 @@ class TrialBatch:
         """The observations of step `k` for every trial (padding steps are inactive)."""
         return StepInput(self.x[:, k], self.q[:, k], self.u_h[:, k], self.dof_mask[:, k], self.valid[:, k])
 
-    def take(self, index: np.ndarray | Sequence[int]) -> TrialBatch:
+    def take(self, index: IntArray | Sequence[int]) -> TrialBatch:
         """A batch of the trials at `index` (repeats allowed: fit-beta tiles trials × β candidates)."""
         idx = np.asarray(index, dtype=np.int64)
-        return TrialBatch(**{name: None if getattr(self, name) is None else getattr(self, name)[idx]
-                             for name in self.__dataclass_fields__})
+        return TrialBatch(
+            t=self.t[idx], x=self.x[idx], q=self.q[idx], u_h=self.u_h[idx], dof_mask=self.dof_mask[idx],
+            valid=self.valid[idx], goals=self.goals[idx], goal_mask=self.goal_mask[idx],
+            true_goal=self.true_goal[idx], n_steps=self.n_steps[idx], n_goals=self.n_goals[idx],
+            belief=None if self.belief is None else self.belief[idx],
+        )
 
     @classmethod
     def from_arrays(
         cls,
-        x: np.ndarray,
-        q: np.ndarray,
-        u_h: np.ndarray,
-        goals: np.ndarray,
+        x: ArrayLike,
+        q: ArrayLike,
+        u_h: ArrayLike,
+        goals: ArrayLike,
         *,
-        dof_mask: np.ndarray | None = None,
-        valid: np.ndarray | None = None,
-        goal_mask: np.ndarray | None = None,
-        true_goal: np.ndarray | None = None,
-        t: np.ndarray | None = None,
+        dof_mask: ArrayLike | None = None,
+        valid: ArrayLike | None = None,
+        goal_mask: ArrayLike | None = None,
+        true_goal: ArrayLike | None = None,
+        t: ArrayLike | None = None,
         rate: float = 10.0,
     ) -> TrialBatch:
         """Build a batch from already padded arrays (x (B,T,3), q (B,T,4), u_h (B,T,6), goals (B,G,7)).
 
         Missing masks default to "everything valid", `t` to k / rate, `true_goal` to -1.
         """
-        x = np.asarray(x, dtype=float)
-        b, t_len = x.shape[:2]
-        goals = np.asarray(goals, dtype=float)
-        g = goals.shape[1]
-        valid = np.ones((b, t_len), bool) if valid is None else np.asarray(valid, bool)
-        goal_mask = np.ones((b, g), bool) if goal_mask is None else np.asarray(goal_mask, bool)
+        xa = np.asarray(x, dtype=float)
+        b, t_len = xa.shape[:2]
+        ga = np.asarray(goals, dtype=float)
+        g = ga.shape[1]
+        va = np.ones((b, t_len), bool) if valid is None else np.asarray(valid, bool)
+        gm = np.ones((b, g), bool) if goal_mask is None else np.asarray(goal_mask, bool)
         return cls(
             t=np.broadcast_to(np.arange(t_len) / rate, (b, t_len)).copy() if t is None else np.asarray(t, float),
-            x=x,
+            x=xa,
             q=np.asarray(q, dtype=float),
             u_h=np.asarray(u_h, dtype=float),
             dof_mask=np.ones((b, t_len, 6), bool) if dof_mask is None else np.asarray(dof_mask, bool),
-            valid=valid,
-            goals=goals,
-            goal_mask=goal_mask,
+            valid=va,
+            goals=ga,
+            goal_mask=gm,
             true_goal=np.full((b, t_len), -1, np.int64) if true_goal is None else np.asarray(true_goal, np.int64),
-            n_steps=valid.sum(axis=1).astype(np.int64),
-            n_goals=goal_mask.sum(axis=1).astype(np.int64),
+            n_steps=va.sum(axis=1).astype(np.int64),
+            n_goals=gm.sum(axis=1).astype(np.int64),
         )
 
     @classmethod
-    def from_trials(cls, trials: Sequence[Any], layouts: Mapping[str, Layout] | None = None) -> TrialBatch:
+    def from_trials(cls, trials: Sequence[Trial], layouts: Mapping[str, Layout] | None = None) -> TrialBatch:
         """Pad and stack trials; each step's DoF mask comes from the trial's interface layout and mode.
 
         Args:

@@ -13,17 +13,21 @@ emitted bit-for-bit. It cannot run online (there is nothing recorded to replay i
 
 from __future__ import annotations
 
+from typing import NoReturn
+
 import numpy as np
 
-from sa_cli.algorithms.inference.base import MethodParams, MethodResult, finish, register
+from sa_cli.algorithms.inference.base import MethodParams, register
 from sa_cli.algorithms.inference.batch import TrialBatch
 from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.algorithms.inference.result import MethodResult, finish
+from sa_cli.data import BoolArray, FloatArray
 from sa_cli.errors import ConfigError, SchemaError
 
 RENORMALIZE_TOL = 1e-9
 
 
-def logged_probabilities(belief: np.ndarray, goal_mask: np.ndarray) -> np.ndarray:
+def logged_probabilities(belief: FloatArray, goal_mask: BoolArray) -> FloatArray:
     """(B, T, G) probabilities from logged beliefs: NaN rows → uniform, rows off 1 renormalised, padding 0.
 
     Args:
@@ -47,7 +51,7 @@ class Logged:
     name = "logged"
     probabilistic = True
 
-    def start(self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams) -> None:
+    def start(self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams) -> NoReturn:
         """Not available: a simulation has no logged belief to replay.
 
         Raises:

@@ -16,23 +16,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sa_cli.algorithms.inference.base import (
-    MethodParams,
-    MethodResult,
-    StepInput,
-    StepOutput,
-    distances,
-    finish,
-    log_normalize,
-    register,
-)
+from sa_cli.algorithms.inference.base import MethodParams, distances, log_normalize, register
 from sa_cli.algorithms.inference.batch import TrialBatch
 from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.algorithms.inference.result import MethodResult, finish
+from sa_cli.algorithms.inference.steps import StepInput, StepOutput
+from sa_cli.data import BoolArray, FloatArray
 
 
 def memory_log_posterior(
-    path_length: np.ndarray, d_now: np.ndarray, d_start: np.ndarray, scale: float, goal_mask: np.ndarray
-) -> np.ndarray:
+    path_length: FloatArray, d_now: FloatArray, d_start: FloatArray, scale: float, goal_mask: BoolArray
+) -> FloatArray:
     """Eq. 6.14–6.15 in log space with a uniform prior.
 
     Args:
@@ -53,13 +47,13 @@ def memory_log_posterior(
 class MemoryStepper:
     """Per-step Memory-based estimator: remembers the start position and the path length so far."""
 
-    goals: np.ndarray
-    goal_mask: np.ndarray
+    goals: FloatArray
+    goal_mask: BoolArray
     scale: float
-    started: np.ndarray = field(init=False)
-    x_prev: np.ndarray = field(init=False)
-    path_length: np.ndarray = field(init=False)
-    d_start: np.ndarray = field(init=False)
+    started: BoolArray = field(init=False)
+    x_prev: FloatArray = field(init=False)
+    path_length: FloatArray = field(init=False)
+    d_start: FloatArray = field(init=False)
 
     def __post_init__(self) -> None:
         b, g = self.goal_mask.shape
@@ -89,7 +83,7 @@ class Memory:
     probabilistic = True
 
     def start(
-        self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams
+        self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams
     ) -> MemoryStepper:
         """A per-step estimator."""
         return MemoryStepper(np.asarray(goals, float), np.asarray(goal_mask, bool), cfg.memory.scale)

@@ -6,9 +6,13 @@ It drives the same `Stepper` (and so the same per-step formula functions) as the
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from sa_cli.algorithms.inference.base import MethodParams, StepInput, get_method, top_two
+from sa_cli.algorithms.inference.base import MethodParams, ParamsMapping, get_method
 from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.algorithms.inference.result import top_two
+from sa_cli.algorithms.inference.steps import StepInput
+from sa_cli.data import FloatArray, IntArray
 
 
 class OnlineEstimator:
@@ -29,18 +33,18 @@ class OnlineEstimator:
 
     def __init__(
         self,
-        goals: np.ndarray,
-        goal_mask: np.ndarray | None = None,
+        goals: ArrayLike,
+        goal_mask: ArrayLike | None = None,
         cfg: InferenceConfig | None = None,
         method: str = "rbii2",
-        params: MethodParams | dict | None = None,
+        params: MethodParams | ParamsMapping | None = None,
         n_trials: int | None = None,
     ) -> None:
-        goals = np.asarray(goals, dtype=float)
-        if goals.ndim == 2:
-            goals = np.broadcast_to(goals, (n_trials or 1, *goals.shape)).copy()
-        self.goals = goals
-        self.goal_mask = np.ones(goals.shape[:2], bool) if goal_mask is None else np.asarray(goal_mask, bool)
+        g = np.asarray(goals, dtype=float)
+        if g.ndim == 2:
+            g = np.broadcast_to(g, (n_trials or 1, *g.shape)).copy()
+        self.goals = g
+        self.goal_mask = np.ones(g.shape[:2], bool) if goal_mask is None else np.asarray(goal_mask, bool)
         self.cfg = cfg or InferenceConfig()
         self.method = get_method(method)
         self.params = MethodParams.coerce(params)
@@ -56,12 +60,12 @@ class OnlineEstimator:
 
     def step(
         self,
-        x: np.ndarray,
-        q: np.ndarray,
-        u_h: np.ndarray,
-        dof_mask: np.ndarray | None = None,
-        active: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x: ArrayLike,
+        q: ArrayLike,
+        u_h: ArrayLike,
+        dof_mask: ArrayLike | None = None,
+        active: ArrayLike | None = None,
+    ) -> tuple[FloatArray, IntArray, FloatArray]:
         """Advance by one step.
 
         Args:
@@ -72,10 +76,10 @@ class OnlineEstimator:
         Returns:
             belief (B, G) (Amnesic: scores), predicted_goal (B,), confidence (B,).
         """
-        x = np.asarray(x, float)
-        b = x.shape[0]
+        xa = np.asarray(x, float)
+        b = xa.shape[0]
         obs = StepInput(
-            x, np.asarray(q, float), np.asarray(u_h, float),
+            xa, np.asarray(q, float), np.asarray(u_h, float),
             np.ones((b, 6), bool) if dof_mask is None else np.asarray(dof_mask, bool),
             np.ones(b, bool) if active is None else np.asarray(active, bool),
         )

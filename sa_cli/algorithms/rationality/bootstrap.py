@@ -86,7 +86,7 @@ def replicate_minimisers(
     """
     curves = weighted_curves(weights, grid_loss, trial_steps, rcfg.average)
     j = np.argmin(curves, axis=1)
-    best = log_grid[j].astype(float)
+    best: FloatArray = log_grid[j].astype(float)
     if not rcfg.refine:
         return best
     best_loss = curves[np.arange(curves.shape[0]), j]
@@ -105,8 +105,9 @@ def replicate_minimisers(
         w = weights[problems]
         if rcfg.average == "steps":
             out: FloatArray = np.einsum("mi,im->m", w, s) / (w @ trial_steps)
-            return out
-        return np.einsum("mi,im->m", w, s / trial_steps[:, None]) / trial_steps.size
+        else:
+            out = np.einsum("mi,im->m", w, s / trial_steps[:, None]) / trial_steps.size
+        return out
 
     res = golden_section(log_grid[np.maximum(j - 1, 0)], log_grid[np.minimum(j + 1, n_grid - 1)], objective,
                          rcfg.xatol)
@@ -115,7 +116,7 @@ def replicate_minimisers(
 
 
 def bootstrap_interval(
-    log_grid: FloatArray, grid_loss: FloatArray, trial_steps: FloatArray, rcfg: RationalityConfig,
+    log_grid: FloatArray, grid_loss: FloatArray, trial_steps: FloatArray | IntArray, rcfg: RationalityConfig,
     seed: np.random.SeedSequence, knots: FloatArray | None = None, knot_loss: FloatArray | None = None,
 ) -> Interval:
     """Percentile bootstrap interval over trials of the fitted value (see the module docstring).

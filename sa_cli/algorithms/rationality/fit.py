@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from sa_cli.algorithms.rationality.evaluate import RowEvaluator, has_goal, has_i
 from sa_cli.algorithms.rationality.search import golden_iterations, golden_section
 from sa_cli.data import FloatArray, IntArray, Trial
 from sa_cli.errors import ConfigError
+
+K = TypeVar("K", bound=Hashable)
+"""The key of a group of trials (a subject id)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,8 +112,8 @@ class BetaFit:
 
 
 @dataclass
-class _Group:
-    key: Hashable
+class _Group(Generic[K]):
+    key: K
     trials: list[Trial]
     n_without_input: int
     n_without_goal: int
@@ -126,8 +130,8 @@ class _Refinement:
     nfev: int = 0
 
 
-def _split_groups(trials_by_group: Mapping[Hashable, Sequence[Trial]], deadband: float) -> list[_Group]:
-    groups = []
+def _split_groups(trials_by_group: Mapping[K, Sequence[Trial]], deadband: float) -> list[_Group[K]]:
+    groups: list[_Group[K]] = []
     for key, trials in trials_by_group.items():
         usable: list[Trial] = []
         no_input = no_goal = 0
@@ -150,7 +154,7 @@ def _check_grid(grid: FloatArray, param_name: str) -> FloatArray:
 
 
 def fit_scalar(
-    trials_by_group: Mapping[Hashable, Sequence[Trial]],
+    trials_by_group: Mapping[K, Sequence[Trial]],
     method: str,
     param_name: str,
     grid: FloatArray,
@@ -160,7 +164,7 @@ def fit_scalar(
     layouts: Mapping[str, Layout] | None = None,
     extra_params: Mapping[str, float] | None = None,
     on_progress: ProgressFn | None = None,
-) -> dict[Hashable, ScalarFit]:
+) -> dict[K, ScalarFit]:
     """Fit one scalar parameter of `method` per group of trials, minimising mean log-loss (eq. 6.8–6.9).
 
     Args:
@@ -239,7 +243,7 @@ def fit_scalar(
             refined[gi].x, refined[gi].fun, refined[gi].nfev = float(res.x[k]), float(res.fun[k]), int(res.nfev[k])
 
     # 3. assemble, bootstrap (the same estimator per replicate)
-    out: dict[Hashable, ScalarFit] = {}
+    out: dict[K, ScalarFit] = {}
     nan = float("nan")
     for i, g in enumerate(groups):
         tl, ts = per_group[i]
@@ -281,13 +285,13 @@ def fit_scalar(
 
 
 def fit_betas(
-    trials_by_subject: Mapping[Hashable, Sequence[Trial]],
+    trials_by_subject: Mapping[K, Sequence[Trial]],
     cfg: InferenceConfig,
     rcfg: RationalityConfig | None = None,
     *,
     layouts: Mapping[str, Layout] | None = None,
     on_progress: ProgressFn | None = None,
-) -> dict[Hashable, BetaFit]:
+) -> dict[K, BetaFit]:
     """β* of RBII-2 for every subject, all subjects in the same batched passes (see `fit_scalar`).
 
     Args:
@@ -334,15 +338,15 @@ def fit_beta(
 
 
 def score_values(
-    trials_by_group: Mapping[Hashable, Sequence[Trial]],
-    values_by_group: Mapping[Hashable, Sequence[float]],
+    trials_by_group: Mapping[K, Sequence[Trial]],
+    values_by_group: Mapping[K, Sequence[float]],
     cfg: InferenceConfig,
     *,
     method: str = "rbii2",
     param_name: str = "beta",
     rcfg: RationalityConfig | None = None,
     layouts: Mapping[str, Layout] | None = None,
-) -> dict[Hashable, FloatArray]:
+) -> dict[K, FloatArray]:
     """Mean log-loss of each group's trials at each of its given parameter values, in one batched pass.
 
     Args:
@@ -377,7 +381,7 @@ def score_values(
         s, c = evaluator(np.concatenate(rows), np.concatenate(vals))
     else:
         s, c = np.zeros(0), np.zeros(0, dtype=np.int64)
-    out: dict[Hashable, FloatArray] = {}
+    out: dict[K, FloatArray] = {}
     for g, (a, m, k) in zip(groups, spans, strict=True):
         if m == 0:
             out[g.key] = np.full(k, np.nan)
@@ -389,7 +393,7 @@ def score_values(
     return out
 
 
-def leave_one_out_reference(values: Mapping[Hashable, float], how: Reference = "mean") -> dict[Hashable, float]:
+def leave_one_out_reference(values: Mapping[K, float], how: Reference = "mean") -> dict[K, float]:
     """¬β* of each subject: the mean (or geometric mean, median) of the *other* subjects' β*.
 
     Args:
@@ -401,7 +405,7 @@ def leave_one_out_reference(values: Mapping[Hashable, float], how: Reference = "
     """
     keys = list(values)
     arr = np.array([values[k] for k in keys], dtype=float)
-    out: dict[Hashable, float] = {}
+    out: dict[K, float] = {}
     for i, k in enumerate(keys):
         others = np.delete(arr, i)
         others = others[np.isfinite(others)]
