@@ -123,6 +123,11 @@ SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override one config option, e.g. --set rbii.kappa=0.4 (repeatable)."),
 ]
+CacheOpt = Annotated[Path | None, typer.Option("--cache", help="Decode cache directory (default ~/.cache/sa).")]
+NoCacheOpt = Annotated[bool, typer.Option("--no-cache", help="Do not read or write the decode cache.")]
+GoalsOpt = Annotated[
+    Path | None, typer.Option("--goals", help="Goals TOML ([\\[goal]] name, position, orientation).")
+]
 StrictOpt = Annotated[
     bool,
     typer.Option("--strict", help="Exit 2 if any input failed (after the others are written); without it bad "
@@ -131,6 +136,7 @@ StrictOpt = Annotated[
 if TYPE_CHECKING:
     from sa_cli.parallel import ExecutorConfig
     from sa_cli.parallel import Progress as ProgressCallback
+    from sa_cli.replay.load import LoadOptions
 
 WorkersOpt = Annotated[int, typer.Option("--workers", min=1, help="Worker processes (results are identical).")]
 ExecutorOpt = Annotated[
@@ -152,6 +158,22 @@ def executor_option(kind: str, workers: int | None, scheduler: str | None) -> Ex
 
     ex = executor(kind, workers or 1, scheduler)
     return ex if ex.kind != "process" else None
+
+
+def load_options(topic_map: str = "auto", *, rate: float | None = 10.0, cache: Path | None = None,
+                 no_cache: bool = False, goals: Path | None = None, command_timeout: float = 0.5) -> LoadOptions:
+    """The `LoadOptions` of the shared reading options: --map, --rate, --cache, --no-cache, --goals,
+    --command-timeout (each command passes the ones it has; the defaults are `LoadOptions`' own).
+
+    `rate` None is passed on as None: `sa infer replay` then takes the config's rate.
+
+    Raises:
+        ConfigError: a bad value (a rate that is not a number of Hz, a negative timeout).
+    """
+    from sa_cli.replay.load import LoadOptions
+
+    return LoadOptions(topic_map=topic_map, rate=rate, cache_dir=cache, use_cache=not no_cache, goals=goals,
+                       command_timeout=command_timeout)
 
 
 def check_strict(strict: bool, failures: Iterable[object], total: int | None = None, what: str = "input(s)",

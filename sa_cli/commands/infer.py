@@ -8,9 +8,11 @@ from typing import Annotated
 import typer
 
 from sa_cli.commands._common import (
+    CacheOpt,
     ConfigOpt,
     ExecutorOpt,
     ForceOpt,
+    GoalsOpt,
     JsonOpt,
     MapOpt,
     QuietOpt,
@@ -24,6 +26,7 @@ from sa_cli.commands._common import (
     echo,
     executor_option,
     info,
+    load_options,
     print_json,
     progress_callback,
     set_verbosity,
@@ -57,15 +60,14 @@ def replay_cmd(
     config: ConfigOpt = None,
     set_: SetOpt = None,
     topic_map: MapOpt = "auto",
-    goals: Annotated[Path | None, typer.Option("--goals", help="Goals TOML ([\\[goal]] name, position, orientation).")]
-    = None,
+    goals: GoalsOpt = None,
     rate: Annotated[float | None, typer.Option("--rate", help="Analysis rate in Hz (default 10).")] = None,
     true_goal: Annotated[
         str, typer.Option("--true-goal", help="recorded (default) or final: unlabelled steps get the goal "
                           "nearest the trial's end (foreign recordings).")
     ] = "recorded",
     strict: StrictOpt = False,
-    cache: Annotated[Path | None, typer.Option("--cache", help="Decode cache directory.")] = None,
+    cache: CacheOpt = None,
     workers: WorkersOpt = 1,
     executor_kind: ExecutorOpt = "process",
     scheduler: SchedulerOpt = None,
@@ -92,8 +94,8 @@ def replay_cmd(
     with bar:
         result = replay(
             logs, out, methods=method_list, cfg=cfg, betas_path=betas, confusion_path=confusion,
-            topic_map=topic_map, goals_path=goals,
-            rate=rate, strict=False, force=force, cache_dir=cache, config_path=config, true_goal=true_goal,
+            load=load_options(topic_map, rate=rate, cache=cache, goals=goals),
+            strict=False, force=force, config_path=config, true_goal=true_goal,
             on_progress=advance, on_total=lambda n: bar.update(task, total=n) if task is not None else None,
             workers=workers, executor=ex,
         )

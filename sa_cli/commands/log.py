@@ -8,10 +8,13 @@ from typing import Annotated
 import typer
 
 from sa_cli.commands._common import (
+    CacheOpt,
     ExecutorOpt,
     ForceOpt,
+    GoalsOpt,
     JsonOpt,
     MapOpt,
+    NoCacheOpt,
     QuietOpt,
     SchedulerOpt,
     StrictOpt,
@@ -38,9 +41,6 @@ app = typer.Typer(
     help="Study recordings: inspect, convert, export.\n\n"
     "Example:  sa log info study/logs/S01_task2_teleop_box.mcap --json",
 )
-
-CacheOpt = Annotated[Path | None, typer.Option("--cache", help="Decode cache directory (default ~/.cache/sa).")]
-NoCacheOpt = Annotated[bool, typer.Option("--no-cache", help="Do not read or write the decode cache.")]
 
 
 def _utc(ns: int) -> str:
@@ -214,9 +214,7 @@ def export_cmd(
     out: Annotated[Path, typer.Option("--out", "-o", help="Steps table: FILE.parquet or FILE.csv.")],
     topic_map: MapOpt = "auto",
     rate: Annotated[float, typer.Option("--rate", help="Analysis rate in Hz (0 = native sample times).")] = 10.0,
-    goals: Annotated[
-        Path | None, typer.Option("--goals", help="Goals TOML ([\\[goal]] name, position, orientation).")
-    ] = None,
+    goals: GoalsOpt = None,
     command_timeout: Annotated[
         float, typer.Option("--command-timeout", help="Commands older than this (s) count as zero.")
     ] = 0.5,
