@@ -82,12 +82,24 @@ def action_features(
     u_r = autonomy_commands(x, q, goals, goal_mask, pcfg)
     if rcfg.action_space == "mode":
         u_r = project(u_r, dof_mask[..., None, :])
-        if rcfg.project_user:
-            u_h = project(u_h, dof_mask)
+    u_h = user_command(u_h, dof_mask, rcfg)
     has_input = np.linalg.norm(u_h, axis=-1) > rcfg.deadband
     theta = command_angle(u_h[..., None, :], u_r)
     theta = np.where(np.linalg.norm(u_r, axis=-1) < rcfg.autonomy_eps, rcfg.zero_autonomy_theta, theta)
     return theta, has_input
+
+
+def user_command(u_h: np.ndarray, dof_mask: np.ndarray, rcfg: RbiiConfig) -> np.ndarray:
+    """u_h as the angle θ(g) compares it: projected onto the active mode's DoFs with ``action_space = "mode"``
+    and ``project_user``, else as recorded."""
+    if rcfg.action_space == "mode" and rcfg.project_user:
+        return project(u_h, dof_mask)
+    return u_h
+
+
+def has_user_input(u_h: np.ndarray, dof_mask: np.ndarray, rcfg: RbiiConfig) -> np.ndarray:
+    """Whether a step carries an action observation: ‖u_h‖ > ``deadband`` (`user_command`), as `action_features`."""
+    return np.linalg.norm(user_command(u_h, dof_mask, rcfg), axis=-1) > rcfg.deadband
 
 
 def theta_bar(theta_window: np.ndarray, has_window: np.ndarray) -> np.ndarray:
@@ -536,15 +548,17 @@ class Rbii:
             return None
         b, t_len, g = batch.n_trials, batch.n_steps_max, batch.n_goals_max
         theta = np.zeros((b, t_len, g))
-        has = np.zeros((b, t_len), bool)
-        goals, gmask = batch.goals[:, None], batch.goal_mask[:, None]
-        for s in range(0, t_len, _CHUNK):
-            e = min(s + _CHUNK, t_len)
-            theta[:, s:e], has[:, s:e] = action_features(
-                batch.x[:, s:e], batch.q[:, s:e], batch.u_h[:, s:e], batch.dof_mask[:, s:e], goals, gmask,
-                cfg.rbii, cfg.policy,
-            )
-        has &= batch.valid
+        # θ enters θ̄ only at the steps with input (`theta_bar` averages over them), so it is computed there
+        # only, on those steps gathered (element for element what the whole (B, T, G) grid would give)
+        has = has_user_input(batch.u_h, batch.dof_mask, cfg.rbii) & batch.valid
+        bi, ti = np.nonzero(has)
+        rows = _CHUNK * max(b, 1)
+        for s in range(0, bi.size, rows):
+            rb, rt = bi[s:s + rows], ti[s:s + rows]
+            theta[rb, rt] = action_features(
+                batch.x[rb, rt], batch.q[rb, rt], batch.u_h[rb, rt], batch.dof_mask[rb, rt], batch.goals[rb],
+                batch.goal_mask[rb], cfg.rbii, cfg.policy,
+            )[0]
         w = cfg.theta_window_steps
         theta_m = np.empty_like(theta)
         for s in range(0, t_len, _CHUNK):  # windowed means, chunked to bound the (B, c, G, W) temporaries
