@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sa_cli.algorithms.rotations import quat_angle, quat_from_yaw
 from sa_cli.algorithms.rotations import quat_multiply as quat_mul
@@ -95,6 +96,9 @@ ARMS: dict[str, ArmSpec] = {
         home=(4.80, 2.92, 1.00, 4.20, 1.45, 1.32),
     ),
 }
+
+#: Joint angles, positions or quaternions: a sequence or an array of floats (read with ``np.asarray(v, float)``).
+Vector = Sequence[float] | NDArray[np.float64]
 
 # PyBullet IK stops iterating when the position residual (m) falls below this.
 IK_RESIDUAL = 1e-5
@@ -238,7 +242,7 @@ class Arm:
         return self.spec.dof
 
     # -- kinematics --------------------------------------------------------------------------------
-    def set_joints(self, q: Sequence[float]) -> None:
+    def set_joints(self, q: Vector) -> None:
         """Teleport the arm joints to `q` (rad), zero velocity."""
         for j, v in zip(self.joint_indices, np.asarray(q, float), strict=True):
             self.client.resetJointState(self.body, int(j), float(v), 0.0)
@@ -253,7 +257,7 @@ class Arm:
         pos_w, quat_w = np.array(state[4]), np.array(state[5])
         return self.world_to_base(pos_w, quat_mul(quat_w, self._tool))
 
-    def fk(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    def fk(self, q: Vector) -> tuple[np.ndarray, np.ndarray]:
         """Forward kinematics of the tool frame (base frame) at joint angles `q` (sets the arm to `q`)."""
         self.set_joints(q)
         return self.tool_pose()
@@ -296,9 +300,9 @@ class Arm:
 
     def ik(
         self,
-        position: Sequence[float],
-        orientation: Sequence[float] | None = None,
-        seed: Sequence[float] | None = None,
+        position: Vector,
+        orientation: Vector | None = None,
+        seed: Vector | None = None,
         *,
         position_tolerance: float = 1e-3,
         rotation_tolerance: float = np.radians(2.0),
@@ -349,8 +353,8 @@ class Arm:
 
     def _ik_from(
         self,
-        position: Sequence[float],
-        orientation: Sequence[float] | None,
+        position: Vector,
+        orientation: Vector | None,
         seed_q: np.ndarray,
         position_tolerance: float,
         rotation_tolerance: float,
@@ -453,7 +457,7 @@ class Arm:
 
     def command(
         self,
-        q: Sequence[float],
+        q: Vector,
         gripper_half: float | None = None,
         gripper_force: float = 40.0,
         arm_force: float = 500.0,

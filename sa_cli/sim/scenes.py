@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sa_cli.algorithms.perception.docking import (
     DockingConfig,
@@ -52,7 +53,8 @@ def _q_yaw(yaw: float) -> list[float]:
     return quat_from_yaw(yaw).tolist()
 
 
-def _box(half: Sequence[float], pos: Sequence[float] = (0, 0, 0), quat: Sequence[float] = (0, 0, 0, 1)) -> dict:
+def _box(half: Sequence[float] | NDArray[np.float64], pos: Sequence[float] = (0, 0, 0),
+         quat: Sequence[float] = (0, 0, 0, 1)) -> dict:
     return {"shape": "box", "half_extents": [float(v) for v in half], "position": [float(v) for v in pos],
             "orientation": [float(v) for v in quat]}
 
@@ -566,7 +568,7 @@ def render_scene_views(
         label_of = {uid: next(b["label"] for b in scene["bodies"] if b["name"] == name) for name, uid in ids.items()}
         lut_keys = np.array(sorted(label_of), dtype=np.int64)
         lut_vals = np.array([label_of[k] for k in lut_keys], dtype=np.int32)
-        out = []
+        out: list[dict[str, Any]] = []
         seeds = np.random.SeedSequence(noise_seed).spawn(len(views))
         for view, ss in zip(views, seeds, strict=True):
             pose = look_at_pose(np.asarray(view["eye"]), np.asarray(view["target"]))
@@ -655,7 +657,7 @@ def _object_body(k: int, primitive: str, rng: np.random.Generator, xy: np.ndarra
         size = rng.uniform([0.05, 0.05, 0.05], [0.14, 0.10, 0.20])
         body = _body(name, "object", label, [_box(size / 2)], (xy[0], xy[1], table_h + size[2] / 2), yaw, color,
                      mass=0.2)
-        truth = {"primitive": "box", "dimensions": {"size": size.tolist()}}
+        truth: dict[str, object] = {"primitive": "box", "dimensions": {"size": size.tolist()}}
         radius = 0.5 * float(np.hypot(size[0], size[1]))
     elif primitive == "sphere":
         r = float(rng.uniform(0.03, 0.06))

@@ -96,7 +96,7 @@ def load_design(path: str | Path | None = None) -> dict[str, Any]:
     return design
 
 
-def _require(cond: bool, msg: str) -> None:
+def _require(cond: object, msg: str) -> None:
     if not cond:
         raise ConfigError(msg)
 
@@ -839,7 +839,8 @@ def simulate_single_trial(
         unknown = set(traits) - set(TRAIT_NAMES)
         if unknown:
             raise ConfigError(f"unknown trait(s): {', '.join(sorted(unknown))}")
-        drawn = dataclasses.replace(drawn, **{k: float(v) for k, v in traits.items()})
+        values = {name: getattr(drawn, name) for name in TRAIT_NAMES} | {k: float(v) for k, v in traits.items()}
+        drawn = SubjectTraits(drawn.subject, drawn.group, drawn.interface, **values)
     start, goals, names = task_geometry(eff, task)
     g = names.index(goal) if goal is not None and goal in names else 0
     if goal is not None and goal not in names:

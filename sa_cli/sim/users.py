@@ -39,15 +39,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
 from sa_cli.algorithms.blending import assisted_command, pad_goals
 from sa_cli.algorithms.interfaces import SNP_LABELS, Layout, SnpThresholds, classify_pressure, layout
+from sa_cli.data import BoolArray, FloatArray, GoalChange, IntArray, Trial, TrialEvent, TrialInfo
 from sa_cli.errors import SimulationError
-from sa_cli.replay.trial import GoalChange, Trial, TrialEvent, TrialInfo
 from sa_cli.sim.kinematics import EndEffector, pose_error
 
 TRAIT_NAMES: tuple[str, ...] = (
@@ -94,7 +94,7 @@ class SubjectTraits:
     snp_hard: float = 0.8
     snp_sd: float = 0.08
 
-    def as_row(self) -> dict[str, Any]:
+    def as_row(self) -> dict[str, str | float]:
         """A `subjects.csv` row."""
         return {k: getattr(self, k) for k in ("subject", "group", "interface", *TRAIT_NAMES)}
 
@@ -165,8 +165,8 @@ class TrialSpec:
 
     info: TrialInfo
     trial_id: str
-    start: np.ndarray  # (7,) position + quaternion
-    goals: np.ndarray  # (G, 7)
+    start: FloatArray  # (7,) position + quaternion
+    goals: FloatArray  # (G, 7)
     goal_names: tuple[str, ...]
     goal: int
     change_to: int = -1
@@ -179,42 +179,616 @@ class TrialSpec:
 class AssistStep:
     """What the online shared-autonomy system produced at one step (all (B, ...))."""
 
-    alpha: np.ndarray
-    confidence: np.ndarray
-    predicted_goal: np.ndarray
-    belief: np.ndarray
-    u_r: np.ndarray
+    alpha: FloatArray
+    confidence: FloatArray
+    predicted_goal: IntArray
+    belief: FloatArray
+    u_r: FloatArray
 
 
 class Assistant(Protocol):
     """Closed-loop shared autonomy over a batch (built in `sa_cli.sim.study`)."""
 
-    def step(self, x: np.ndarray, q: np.ndarray, u_h: np.ndarray, dof_mask: np.ndarray) -> AssistStep:
+    def step(self, x: FloatArray, q: FloatArray, u_h: FloatArray, dof_mask: BoolArray) -> AssistStep:
         """One step: state, the user's command and the active-mode DoF mask → α, u_r, belief, g*, C."""
         ...
 
 
-@dataclass
+# ---------------------------------------------------------------------------------------------
+# A batch's constants, the users' state, and what one step draws
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class InterfaceModel:
+    """What the user model uses of its interface and of the goal tolerance (constant over a batch).
+
+    Attributes:
+        snp: a one-DoF-per-mode pressure interface (Sip-N-Puff, head array) rather than a joystick.
+        masks: (M, 6) the DoFs each mode drives, in switching order.
+        has_twist: (M,) modes that move the arm.
+        weights: (6,) W = (1, 1, 1, r, r, r), r = `UserConfig.rot_scale` m/rad.
+        tol_mode: (M,) a mode is done when the weighted error left in its DoFs is below this
+            (`done_fraction` × the per-DoF share of the goal tolerance).
+        v_dof: (6,) speed of a DoF at full joystick deflection, or for a soft sip/puff.
+        v_mode_w: (M,) weighted full joystick speed of a mode (slowing near the goal divides by it).
+        mode_dof: (M,) Sip-N-Puff: the one DoF of each mode (-1: none); joystick: -1.
+        axis_dofs: (M, A) the DoF on each raw joystick axis in each mode; `axis_used` (M, A) where one is.
+        thresholds: the Sip-N-Puff pressure classifier's thresholds.
+        n_axes: raw axes (Sip-N-Puff: the pressure; joystick: 3).
+        n_buttons: raw buttons (Sip-N-Puff: goal change; joystick: next mode, previous mode, goal change).
+    """
+
+    snp: bool
+    masks: BoolArray
+    has_twist: BoolArray
+    weights: FloatArray
+    tol_mode: FloatArray
+    v_dof: FloatArray
+    v_mode_w: FloatArray
+    mode_dof: IntArray
+    axis_dofs: IntArray
+    axis_used: BoolArray
+    thresholds: SnpThresholds
+    n_axes: int
+    n_buttons: int
+
+    @property
+    def n_modes(self) -> int:
+        return int(self.masks.shape[0])
+
+
+def interface_model(interface: str, cfg: UserConfig) -> InterfaceModel:
+    """The `InterfaceModel` of an interface layout under `cfg`.
+
+    Raises:
+        ConfigError: unknown interface. SimulationError: a Sip-N-Puff mode that drives more than one DoF.
+    """
+    lay: Layout = layout(interface)
+    snp = interface in ("snp", "headarray")
+    masks = lay.masks[:, :6]
+    n_modes = masks.shape[0]
+    has_twist = np.asarray(masks.any(axis=1), dtype=bool)
+    rs = cfg.rot_scale
+    weights = np.array([1.0, 1.0, 1.0, rs, rs, rs])
+    tol_dof = cfg.done_fraction * np.array(
+        [cfg.pos_tol_m / math.sqrt(3)] * 3 + [rs * math.radians(cfg.rot_tol_deg) / math.sqrt(3)] * 3
+    )
+    tol_mode = np.sqrt((masks * tol_dof**2).sum(axis=1))
+    rot_mode = masks[:, 3:].any(axis=1) & ~masks[:, :3].any(axis=1)
+    mode_dof = np.full(n_modes, -1, dtype=np.int64)
+    if snp:
+        v_dof = np.array([cfg.snp_v_lin] * 3 + [cfg.snp_v_rot] * 3)
+        if (masks.sum(axis=1) > 1).any():
+            raise SimulationError(f"interface {interface}: Sip-N-Puff modes must drive one DoF each")
+        mode_dof = np.where(has_twist, masks.argmax(axis=1), -1).astype(np.int64)
+    else:
+        v_dof = np.array([cfg.joystick_v_lin] * 3 + [cfg.joystick_v_rot] * 3)
+    v_mode_w = np.where(rot_mode, cfg.joystick_v_rot * rs, cfg.joystick_v_lin)
+    n_axes = 1 if snp else 3
+    axis_dofs = np.zeros((n_modes, n_axes), dtype=np.int64)
+    axis_used = np.zeros((n_modes, n_axes), dtype=bool)
+    for m in range(n_modes):
+        dofs = np.flatnonzero(masks[m])[:n_axes]  # the mode's DoFs feed the axes in order
+        axis_dofs[m, : dofs.size], axis_used[m, : dofs.size] = dofs, True
+    return InterfaceModel(snp, masks, has_twist, weights, tol_mode, v_dof, v_mode_w, mode_dof, axis_dofs,
+                          axis_used, cfg.thresholds, n_axes, 1 if snp else 3)
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """The subject's noise processes, per step of length dt.
+
+    Attributes:
+        rho: AR(1) coefficient of the direction perturbation, exp(−dt / noise_tau_s); `innov` = √(1 − ρ²).
+        sigma: RMS angle of the intended direction (rad).
+        rho_lapse: AR(1) coefficient of the log-scale of heavy-tailed noise, exp(−dt / noise_tail_tau_s).
+        tail: σ of that log-normal scale (`UserConfig.noise_tail`; 0: Gaussian-like).
+    """
+
+    rho: float
+    innov: float
+    sigma: float
+    rho_lapse: float
+    tail: float
+
+    @classmethod
+    def of(cls, traits: SubjectTraits, cfg: UserConfig) -> NoiseModel:
+        rho = math.exp(-cfg.dt / max(traits.noise_tau_s, 1e-6))
+        return cls(rho, math.sqrt(1.0 - rho**2), math.radians(traits.noise_deg),
+                   math.exp(-cfg.dt / cfg.noise_tail_tau_s), cfg.noise_tail)
+
+
+@dataclass(frozen=True)
+class TrialBatch:
+    """The trials of a batch as arrays (B rows).
+
+    Attributes:
+        goals: (B, G, 7) goal poses, padded (`sa_cli.algorithms.blending.pad_goals`).
+        change_to: (B,) the goal of a change of intent (-1: none).
+        change_at: (B,) the progress toward the first goal at which the user changes its mind.
+        e0: (B,) weighted distance to the first goal at the start (progress = 1 − ‖W e‖ / e0).
+    """
+
+    goals: FloatArray
+    change_to: IntArray
+    change_at: FloatArray
+    e0: FloatArray
+
+
+@dataclass(frozen=True)
+class UserState:
+    """The simulated users of a batch between two steps (one row per trial, B).
+
+    Attributes:
+        goal: the goal each user heads for (changes once in a change-of-intent trial).
+        changed: the user has changed its mind.
+        mode: the active control mode.
+        busy_until: the user does not decide before then (reaction time after a start or a change).
+        target: the mode being switched to (-1: not switching).
+        press_t0: when the current switch press began.
+        held: a switch press (button or hard sip/puff) was held at the last step (presses act on edges).
+        fresh: the next mode decision is the first of the trial or after a change of intent.
+        last_arrival: when the user last arrived in a mode.
+        resist_until: the user resists the assistance until then.
+        pull: (B, 6) what the assistance added to the user's command at the last step (u_robot − u_h).
+        active: the trial still runs (one more step after its goal is reached, so `end` follows it).
+        reached: the goal has been reached.
+        reached_t: when (NaN: not yet).
+        n_steps: steps recorded so far.
+        noise: (B, 6) the time-correlated perturbation of the intended direction.
+        tremor: (B, 6) the short-correlated tremor.
+        pressure: (B,) the pressure fluctuation of a soft sip/puff.
+        lapse: (B,) the slowly varying log-scale of heavy-tailed angular noise.
+    """
+
+    goal: IntArray
+    changed: BoolArray
+    mode: IntArray
+    busy_until: FloatArray
+    target: IntArray
+    press_t0: FloatArray
+    held: BoolArray
+    fresh: BoolArray
+    last_arrival: FloatArray
+    resist_until: FloatArray
+    pull: FloatArray
+    active: BoolArray
+    reached: BoolArray
+    reached_t: FloatArray
+    n_steps: IntArray
+    noise: FloatArray
+    tremor: FloatArray
+    pressure: FloatArray
+    lapse: FloatArray
+
+
+def initial_state(goal: IntArray, traits: SubjectTraits, rng: np.random.Generator) -> UserState:
+    """Users at the start of their trials: in mode 0, reacting, with the noise processes drawn.
+
+    Draws, in this order: noise (B, 6), tremor (B, 6), pressure (B,), lapse (B,).
+    """
+    b = int(goal.shape[0])
+    noise = rng.standard_normal((b, 6))
+    tremor = rng.standard_normal((b, 6))
+    pressure = rng.standard_normal(b)
+    lapse = rng.standard_normal(b)
+    return UserState(
+        goal=goal.copy(), changed=np.zeros(b, dtype=bool), mode=np.zeros(b, dtype=np.int64),
+        busy_until=np.full(b, traits.reaction_s), target=np.full(b, -1, dtype=np.int64), press_t0=np.zeros(b),
+        held=np.zeros(b, dtype=bool), fresh=np.ones(b, dtype=bool), last_arrival=np.full(b, -np.inf),
+        resist_until=np.full(b, -np.inf), pull=np.zeros((b, 6)), active=np.ones(b, dtype=bool),
+        reached=np.zeros(b, dtype=bool), reached_t=np.full(b, np.nan), n_steps=np.zeros(b, dtype=np.int64),
+        noise=noise, tremor=tremor, pressure=pressure, lapse=lapse,
+    )
+
+
+@dataclass(frozen=True)
+class StepDraws:
+    """The standard-normal innovations of one step, (B, 6) or (B,).
+
+    Drawn for every row every step (`draw_step`), so each trial's stream does not depend on when the
+    other trials of the batch end.
+    """
+
+    noise: FloatArray
+    tremor: FloatArray
+    pressure: FloatArray
+    hard: FloatArray
+    idle: FloatArray
+    lapse: FloatArray
+
+
+def draw_step(rng: np.random.Generator, b: int) -> StepDraws:
+    """One step's draws, in this order: noise, tremor (B, 6); pressure, hard, idle, lapse (B,)."""
+    noise = rng.standard_normal((b, 6))
+    tremor = rng.standard_normal((b, 6))
+    pressure = rng.standard_normal(b)
+    hard = rng.standard_normal(b)
+    idle = rng.standard_normal(b)
+    lapse = rng.standard_normal(b)
+    return StepDraws(noise, tremor, pressure, hard, idle, lapse)
+
+
+# ---------------------------------------------------------------------------------------------
+# The steps of the simulated user (pure functions: arrays in, new arrays out)
+# ---------------------------------------------------------------------------------------------
+
+
+def advance_noise(s: UserState, draws: StepDraws, nm: NoiseModel) -> UserState:
+    """Step 0 — the AR(1) noise processes: x ← ρ x + √(1 − ρ²) ξ.
+
+    Direction noise with ρ = `NoiseModel.rho`; tremor with ρ = 0.5 (~0.15 s at 10 Hz); pressure
+    fluctuation with ρ = 0.7; the heavy-tail log-scale with `NoiseModel.rho_lapse`. Each keeps unit variance.
+    """
+    return replace(
+        s,
+        noise=nm.rho * s.noise + nm.innov * draws.noise,
+        tremor=0.5 * s.tremor + math.sqrt(0.75) * draws.tremor,
+        pressure=0.7 * s.pressure + math.sqrt(0.51) * draws.pressure,
+        lapse=nm.rho_lapse * s.lapse + math.sqrt(1.0 - nm.rho_lapse**2) * draws.lapse,
+    )
+
+
+def weighted_error(x: FloatArray, q: FloatArray, goals: FloatArray, goal: IntArray, weights: FloatArray
+                   ) -> FloatArray:
+    """Step 1 — perceive: W e, the 6-D error toward each row's current goal (`pose_error`), weighted."""
+    return pose_error(x, q, goals[np.arange(goal.shape[0]), goal]) * weights
+
+
+def change_of_intent(s: UserState, err_w: FloatArray, batch: TrialBatch, t: float, reaction_s: float
+                     ) -> tuple[UserState, BoolArray]:
+    """Step 2 — change of intent: once a user has covered `change_at` of the way toward its first goal.
+
+    It heads for `change_to` from now on, re-plans (`fresh`) after `reaction_s`, and abandons a switch
+    in progress. (The caller records the `GoalChange` and the goal-change button press.)
+
+    Returns:
+        The new state and the rows that changed their mind at this step.
+    """
+    progress = 1.0 - np.linalg.norm(err_w, axis=1) / batch.e0
+    chg = s.active & (batch.change_to >= 0) & ~s.changed & (progress >= batch.change_at)
+    if not chg.any():
+        return s, chg
+    return replace(
+        s, goal=np.where(chg, batch.change_to, s.goal), changed=s.changed | chg,
+        busy_until=np.where(chg, t + reaction_s, s.busy_until), target=np.where(chg, -1, s.target),
+        fresh=s.fresh | chg,
+    ), chg
+
+
+@dataclass(frozen=True)
+class GoalStatus:
+    """Where each trial stands at this step (B,).
+
+    Attributes:
+        reached: within `pos_tol_m` and `rot_tol_deg` of the goal now.
+        finishing: the step the goal is first reached (recorded, with the user idle; the trial ends after it).
+        live: the user acts this step (active and not at its goal).
+    """
+
+    reached: BoolArray
+    finishing: BoolArray
+    live: BoolArray
+
+
+def goal_status(err_w: FloatArray, weights: FloatArray, cfg: UserConfig, active: BoolArray,
+                reached_before: BoolArray) -> GoalStatus:
+    """Step 3 — termination test: is the unweighted error within the goal tolerance?"""
+    err = err_w / weights
+    reached = (np.linalg.norm(err[:, :3], axis=1) < cfg.pos_tol_m) & (
+        np.linalg.norm(err[:, 3:], axis=1) < math.radians(cfg.rot_tol_deg)
+    )
+    finishing = active & reached & ~reached_before
+    return GoalStatus(reached, finishing, active & ~reached)
+
+
+@dataclass(frozen=True)
+class Heading:
+    """Which way the user wants to go (B, 6) and whether it resists the assistance (B,).
+
+    Attributes:
+        d_hat: unit weighted error direction (toward the goal).
+        resisting: the user resists a pull against its intent.
+        d_resist: where resisting, d_hat − `resist_away` × the pull's unit direction; else d_hat.
+    """
+
+    d_hat: FloatArray
+    resisting: BoolArray
+    d_resist: FloatArray
+
+
+def resistance(s: UserState, err_w: FloatArray, live: BoolArray, t: float, weights: FloatArray, cfg: UserConfig
+               ) -> tuple[UserState, Heading]:
+    """Step 4 — resisting: the assistance's last push (`UserState.pull`) against the intent is noticed.
+
+    A pull whose weighted component against the goal direction exceeds `resist_threshold` makes the user
+    resist for `resist_hold_s` (teleop rows have no pull, so they never resist).
+    """
+    d_hat, _ = unit_vectors(err_w)
+    pull_w = s.pull * weights
+    against = -(pull_w * d_hat).sum(axis=1)
+    resist_until = np.where(live & (against > cfg.resist_threshold), t + cfg.resist_hold_s, s.resist_until)
+    resisting = live & (t <= resist_until + 1e-9)
+    pull_hat, _ = unit_vectors(pull_w)
+    d_resist = np.where(resisting[:, None], d_hat - cfg.resist_away * pull_hat, d_hat)
+    return replace(s, resist_until=resist_until), Heading(d_hat, resisting, d_resist)
+
+
+@dataclass(frozen=True)
+class ModeChoice:
+    """The mode decision of a step.
+
+    Attributes:
+        share: (B, M) weighted error left in each mode's DoFs (−∞ for modes that do not move the arm).
+        r_cur: (B,) that of the active mode.
+        moving: (B,) the user commands in the active mode at this step.
+    """
+
+    share: FloatArray
+    r_cur: FloatArray
+    moving: BoolArray
+
+
+def choose_mode(s: UserState, err_w: FloatArray, head: Heading, live: BoolArray, t: float, im: InterfaceModel,
+                cfg: UserConfig) -> tuple[UserState, ModeChoice]:
+    """Step 5 — mode selection (greedy: finish the active mode, then the mode with most error left).
+
+    A user who is free to decide (not reacting, not switching) starts switching (`target`) when its
+    mode is done and another is not; at a (re)start it first leaves the active mode when another has far
+    more error left (`plan_ratio`). With `resist_switch` a resisting Sip-N-Puff user switches to the mode
+    whose axis best opposes the pull, unless it arrived in its mode less than `resist_hold_s` ago.
+    Otherwise, with error left in the active mode, it moves.
+    """
+    rows = np.arange(s.mode.shape[0])
+    mode = s.mode
+    share = np.sqrt((err_w[:, None, :] ** 2 * im.masks[None]).sum(axis=2))  # (B, M)
+    share = np.where(im.has_twist[None], share, -np.inf)
+    r_cur = share[rows, mode]
+    done_cur = ~(r_cur >= im.tol_mode[mode])
+    other = share.copy()
+    other[rows, mode] = -np.inf
+    best = other.argmax(axis=1)
+    r_best = other[rows, best]
+    deciding = live & (t >= s.busy_until - 1e-9) & (s.target < 0)
+    want_switch = deciding & done_cur & (r_best >= im.tol_mode[best])
+    want_switch |= deciding & s.fresh & (r_cur < cfg.plan_ratio * r_best) & (r_best >= im.tol_mode[best])
+    if im.snp and cfg.resist_switch:
+        res_share = np.abs(head.d_resist[:, None, :] * im.masks[None]).max(axis=2)
+        res_share = np.where(im.has_twist[None] & (share >= im.tol_mode[None]), res_share, -np.inf)
+        res_best = res_share.argmax(axis=1)
+        res_switch = (deciding & head.resisting & ~want_switch & (res_best != mode)
+                      & (res_share[rows, res_best] > 1.5 * np.maximum(res_share[rows, mode], 0.0))
+                      & (t >= s.last_arrival + cfg.resist_hold_s - 1e-9))
+        want_switch |= res_switch
+        best = np.where(res_switch, res_best, best)
+    new = replace(s, fresh=s.fresh & ~deciding, target=np.where(want_switch, best, s.target),
+                  press_t0=np.where(want_switch, t, s.press_t0))
+    return new, ModeChoice(share, r_cur, deciding & ~done_cur)
+
+
+@dataclass(frozen=True)
+class Presses:
+    """The mode-switch presses of a step (B,).
+
+    Attributes:
+        pressing: a switch press is held (button, or hard sip/puff).
+        forward: toward the next mode (joystick button 0, hard sip) rather than the previous one.
+        moving: `ModeChoice.moving`, plus the users who arrived in their mode and can act right away.
+    """
+
+    pressing: BoolArray
+    forward: BoolArray
+    moving: BoolArray
+
+
+def press_switches(s: UserState, choice: ModeChoice, live: BoolArray, t: float, im: InterfaceModel,
+                   cfg: UserConfig, switch_s: float) -> tuple[UserState, Presses]:
+    """Step 6 — switching: one press per mode passed, `switch_s` each, the shortest way round the cycle.
+
+    A press is held for `press_hold_s`. When a period is over and the user is in its target mode, it
+    has arrived (it may act this step if that mode has error left); otherwise the next press begins.
+    """
+    rows = np.arange(s.mode.shape[0])
+    switching = live & (s.target >= 0)
+    elapsed = t - s.press_t0
+    period_over = switching & (elapsed >= switch_s - 1e-9)
+    arrived = period_over & (s.mode == s.target)
+    target = np.where(arrived, -1, s.target)
+    switching = switching & ~arrived
+    restart = period_over & ~arrived
+    elapsed = np.where(restart, 0.0, elapsed)
+    pressing = switching & (elapsed < cfg.press_hold_s - 1e-9)
+    n_modes = im.n_modes
+    forward = ((target - s.mode) % n_modes) <= n_modes // 2
+    moving = choice.moving
+    if arrived.any():
+        moving = moving | (arrived & (choice.share[rows, s.mode] >= im.tol_mode[s.mode]))
+    new = replace(s, target=target, busy_until=np.where(arrived, t, s.busy_until),
+                  last_arrival=np.where(arrived, t, s.last_arrival), press_t0=np.where(restart, t, s.press_t0))
+    return new, Presses(pressing, forward, moving)
+
+
+def steering_direction(head: Heading, snp: bool) -> FloatArray:
+    """Step 7a — the direction the user steers by: d_hat, or (joystick, resisting) the unit d_resist.
+
+    A one-DoF interface has only the axis's sign, so a Sip-N-Puff user keeps heading for its goal.
+    """
+    if snp:
+        return head.d_hat
+    return np.where(head.resisting[:, None], unit_vectors(head.d_resist)[0], head.d_hat)
+
+
+def intended_direction(d_hat: FloatArray, noise: FloatArray, lapse: FloatArray, nm: NoiseModel) -> FloatArray:
+    """Step 7b — the noisy intended direction: d_hat rotated by φ toward the noise's perpendicular part.
+
+    φ = min(σ m ‖n⊥‖ / √5, π), where n⊥ is the part of the 6-D noise perpendicular to d_hat (E‖n⊥‖² = 5)
+    and m = exp(tail · lapse − tail²) a slowly varying log-normal scale (heavy tails; E[m²] = 1 keeps the
+    RMS angle at `noise_deg`).
+    """
+    perp = noise - (noise * d_hat).sum(axis=1, keepdims=True) * d_hat
+    p_hat, p_norm = unit_vectors(perp)
+    scale = np.exp(nm.tail * lapse - nm.tail**2)
+    phi = np.minimum(nm.sigma * scale * p_norm / math.sqrt(5.0), math.pi)
+    out: FloatArray = np.cos(phi)[:, None] * d_hat + np.sin(phi)[:, None] * p_hat
+    return out
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the user's hand (or mouth) produced at a step.
+
+    Attributes:
+        u_h: (B, 6) the executed user twist (0 where the user does not act).
+        axes: (B, A) raw axes: joystick deflection, or the pressure.
+        intended: (B,) the Sip-N-Puff action meant (`SNP_LABELS` codes; -1 after the trial, or joystick).
+        new_mode: (B,) the mode after this step's press.
+        held: (B,) a switch press is held now (a press acts on its first step).
+    """
+
+    u_h: FloatArray
+    axes: FloatArray
+    intended: IntArray
+    new_mode: IntArray
+    held: BoolArray
+
+
+def snp_command(c: FloatArray, s: UserState, presses: Presses, status: GoalStatus, draws: StepDraws,
+                traits: SubjectTraits, im: InterfaceModel) -> Command:
+    """Step 8 (Sip-N-Puff) — a soft puff (+) or sip (−) along the mode's DoF in the sign of the intent.
+
+    The raw pressure is the soft level (`snp_soft` of the soft band, fluctuating by `snp_sd`), a hard
+    level while pressing a switch (hard sip: next mode, hard puff: previous), else an idle ripple inside
+    ε. The interface classifier (`classify_pressure`) decides what is executed; a hard sip/puff switches
+    on its first step.
+    """
+    rows = np.arange(s.mode.shape[0])
+    th = im.thresholds
+    active, finishing, live = s.active, status.finishing, status.live
+    pressing, forward = presses.pressing, presses.forward
+    dof = im.mode_dof[s.mode]
+    ci = c[rows, np.maximum(dof, 0)]
+    move = presses.moving & (dof >= 0) & (np.abs(ci) > 1e-12)
+    # Soft puff moves + along the mode axis, soft sip moves − (sip > 0 pressure, puff < 0).
+    soft_level = th.epsilon + (th.soft - th.epsilon) * (traits.snp_soft + traits.snp_sd * s.pressure)
+    hard_level = np.minimum(th.hard + (1.0 - th.hard) * traits.snp_hard + 0.03 * draws.hard, 1.0)
+    idle_p = 0.15 * th.epsilon * np.tanh(draws.idle)
+    p = np.where(move, np.where(ci > 0, -soft_level, soft_level), idle_p)
+    p = np.where(pressing, np.where(forward, hard_level, -hard_level), p)
+    intended = np.where(move, np.where(ci > 0, SOFT_PUFF, SOFT_SIP), NONE_LABEL)
+    intended = np.where(pressing, np.where(forward, HARD_SIP, HARD_PUFF), intended)
+    intended = np.where(live | finishing, intended, -1)
+    acting = active & ~finishing
+    p = np.where(acting, p, idle_p)
+    label = classify_pressure(p, th)
+    executed_dir = np.where(label == SOFT_PUFF, 1.0, np.where(label == SOFT_SIP, -1.0, 0.0))
+    ok = acting & (dof >= 0)
+    u_h = np.zeros((rows.size, 6))
+    u_h[rows[ok], dof[ok]] = executed_dir[ok] * im.v_dof[dof[ok]]
+    hard = (label == HARD_SIP) | (label == HARD_PUFF)
+    edge = acting & hard & ~s.held
+    new_mode = np.where(edge, (s.mode + np.where(label == HARD_SIP, 1, -1)) % im.n_modes, s.mode)
+    return Command(np.where(live[:, None], u_h, 0.0), p[:, None], intended.astype(np.int64), new_mode, hard)
+
+
+def joystick_command(c: FloatArray, s: UserState, choice: ModeChoice, presses: Presses, head: Heading,
+                     status: GoalStatus, traits: SubjectTraits, im: InterfaceModel, cfg: UserConfig) -> Command:
+    """Step 8 (joystick) — a deflection along the intended direction within the active mode.
+
+    Magnitude ∝ the error left (÷ `approach_s` × the mode's full speed), within [`min_deflection`,
+    `speed`]; while resisting at least `resist_deflection` (no more than the error left allows); plus
+    tremor; components under the dead-band dropped. A trembling hand deflects the stick while idle too.
+    A switch press is a button (0: next mode, 1: previous) that switches on its first step.
+    """
+    mode, r_cur, live, pressing = s.mode, choice.r_cur, status.live, presses.pressing
+    mode_mask = im.masks[mode]
+    c_hat, c_norm = unit_vectors(c)
+    mag = np.clip(r_cur / (traits.approach_s * im.v_mode_w[mode]), cfg.min_deflection, traits.speed)
+    push = np.minimum(cfg.resist_deflection, r_cur / (cfg.resist_approach_s * im.v_mode_w[mode]))
+    mag = np.where(head.resisting, np.maximum(mag, push), mag)
+    defl = c_hat * mag[:, None]
+    defl = defl + traits.tremor * np.where(mode_mask, s.tremor, 0.0)
+    defl = np.where(np.abs(defl) < traits.deadband, 0.0, np.clip(defl, -1.0, 1.0))
+    defl = np.where((presses.moving & (c_norm > 1e-12))[:, None], defl, 0.0)
+    if traits.tremor > 0:
+        idle = live & ~presses.moving & ~pressing
+        shake = traits.tremor * np.where(mode_mask, s.tremor, 0.0)
+        shake = np.where(np.abs(shake) < traits.deadband, 0.0, shake)
+        defl = np.where(idle[:, None], shake, defl)
+    u_h = defl * im.v_dof
+    rows = np.arange(mode.shape[0])
+    axes = np.where(im.axis_used[mode], defl[rows[:, None], im.axis_dofs[mode]], 0.0)
+    press = pressing & ~s.held
+    new_mode = np.where(press, (mode + np.where(presses.forward, 1, -1)) % im.n_modes, mode)
+    return Command(np.where(live[:, None], u_h, 0.0), axes, np.full(rows.size, -1, dtype=np.int64), new_mode,
+                   pressing)
+
+
+def raw_buttons(changed: BoolArray, presses: Presses, im: InterfaceModel) -> FloatArray:
+    """The raw buttons of a step (B, K): the goal-change button (last) and the joystick's mode buttons."""
+    buttons = np.zeros((changed.shape[0], im.n_buttons))
+    buttons[changed, im.n_buttons - 1] = 1.0
+    if not im.snp:
+        buttons[presses.pressing & presses.forward, 0] = 1.0
+        buttons[presses.pressing & ~presses.forward, 1] = 1.0
+    return buttons
+
+
+def blend_assistance(x: FloatArray, q: FloatArray, u_h: FloatArray, dof_mask: BoolArray, live: BoolArray,
+                     active: BoolArray, groups: Sequence[tuple[IntArray, Assistant]]
+                     ) -> tuple[FloatArray, list[tuple[IntArray, AssistStep]]]:
+    """Step 9 — shared control: each assistant's rows execute u = (1 − α) u_h + α u_r (`assisted_command`).
+
+    An assistant whose rows have all ended is no longer stepped (nothing it returns would be recorded).
+    This is the one step with state outside `UserState`: the assistants' own (the online inference).
+
+    Returns:
+        The executed twists u_robot (B, 6) (0 where the user does not act) and each stepped assistant's rows
+        and output.
+    """
+    u_robot = u_h.copy()
+    outs: list[tuple[IntArray, AssistStep]] = []
+    for idx, helper in groups:
+        if not active[idx].any():
+            continue
+        step = helper.step(x[idx], q[idx], u_h[idx], dof_mask[idx])
+        u_robot[idx], _ = assisted_command(u_h[idx], step.u_r, step.alpha, live[idx])
+        outs.append((idx, step))
+    return np.where(live[:, None], u_robot, 0.0), outs
+
+
+def end_step(s: UserState, status: GoalStatus, cmd: Command, pull: FloatArray, k: int, t: float) -> UserState:
+    """Step 10 — bookkeeping: the press edge, the assistance's pull, the new mode, reached/ended trials."""
+    return replace(
+        s, held=cmd.held, pull=pull, reached_t=np.where(status.finishing, t, s.reached_t),
+        reached=s.reached | status.finishing, n_steps=np.where(s.active, k + 1, s.n_steps),
+        mode=np.where(status.live, cmd.new_mode, s.mode), active=status.live | status.finishing,
+    )
+
+
+def unit_vectors(v: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Unit vectors along the last axis and their norms (zero vectors stay zero)."""
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    return v / np.where(n > 1e-12, n, 1.0), n[..., 0]
+
+
+# ---------------------------------------------------------------------------------------------
+# The batch loop and its records
+# ---------------------------------------------------------------------------------------------
+
+
 class _Buffers:
     """Per-step records of a batch (B, T, ...)."""
 
-    b: int
-    t: int
-    g: int
-    n_axes: int
-    n_buttons: int
-    x: np.ndarray = field(init=False)
-
-    def __post_init__(self) -> None:
-        b, t, g = self.b, self.t, self.g
+    def __init__(self, b: int, t: int, g: int, n_axes: int, n_buttons: int) -> None:
         self.x = np.zeros((b, t, 3))
         self.q = np.zeros((b, t, 4))
         self.u_h = np.zeros((b, t, 6))
         self.u_robot = np.zeros((b, t, 6))
         self.mode = np.zeros((b, t), dtype=np.int64)
         self.true_goal = np.zeros((b, t), dtype=np.int64)
-        self.axes = np.zeros((b, t, self.n_axes))
-        self.buttons = np.zeros((b, t, self.n_buttons))
+        self.axes = np.zeros((b, t, n_axes))
+        self.buttons = np.zeros((b, t, n_buttons))
         self.intended = np.zeros((b, t), dtype=np.int64)
         self.alpha = np.zeros((b, t))
         self.confidence = np.zeros((b, t))
@@ -222,10 +796,15 @@ class _Buffers:
         self.belief = np.zeros((b, t, g))
         self.u_r = np.zeros((b, t, 6))
 
-
-def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
-    return v / np.where(n > 1e-12, n, 1.0), n[..., 0]
+    def record(self, k: int, cmd: Command, buttons: FloatArray, u_robot: FloatArray,
+               assist: Sequence[tuple[IntArray, AssistStep]]) -> None:
+        """Step 11 — logging: the user's signals, the executed twist and the assistants' outputs at step k."""
+        for idx, step in assist:
+            self.alpha[idx, k], self.confidence[idx, k] = step.alpha, step.confidence
+            self.predicted[idx, k], self.u_r[idx, k] = step.predicted_goal, step.u_r
+            self.belief[idx, k, : step.belief.shape[1]] = step.belief
+        self.u_h[:, k], self.u_robot[:, k] = cmd.u_h, u_robot
+        self.axes[:, k], self.buttons[:, k], self.intended[:, k] = cmd.axes, buttons, cmd.intended
 
 
 def simulate_trials(
@@ -234,9 +813,15 @@ def simulate_trials(
     cfg: UserConfig,
     rng: np.random.Generator,
     assistant: Assistant | None = None,
-    assistants: Sequence[tuple[np.ndarray, Assistant]] = (),
+    assistants: Sequence[tuple[IntArray, Assistant]] = (),
 ) -> list[Trial]:
     """Simulate a batch of trials of one subject in lock-step.
+
+    Each step runs the user model's steps in order (module docstring; one function each):
+    `advance_noise`, `weighted_error` (perceive), `change_of_intent`, `goal_status`, `resistance`,
+    `choose_mode`, `press_switches`, `steering_direction` + `intended_direction`, `snp_command` or
+    `joystick_command`, `blend_assistance`, logging, `end_step`, then the end effector integrates
+    the executed twist (`EndEffector.step`).
 
     Args:
         traits: the subject.
@@ -263,262 +848,58 @@ def simulate_trials(
     assisted = np.zeros(len(specs), dtype=bool)
     for idx, _ in groups:
         assisted[idx] = True
-    lay: Layout = layout(traits.interface)
-    snp = traits.interface in ("snp", "headarray")
-    dt = cfg.dt
+    im = interface_model(traits.interface, cfg)
+    nm = NoiseModel.of(traits, cfg)
     bsz = len(specs)
     n_steps_max = int(round(cfg.max_trial_s * cfg.rate_hz)) + 2
-    for s in specs:
-        if s.goals.ndim != 2 or s.goals.shape[1] != 7:
-            raise SimulationError(f"trial {s.trial_id}: goals must be (G, 7)")
-    goals, goal_mask = pad_goals([s.goals for s in specs])
-    cur_goal = np.array([s.goal for s in specs], dtype=np.int64)
-    change_to = np.array([s.change_to for s in specs], dtype=np.int64)
-    change_at = np.array([s.change_at for s in specs])
-    changed = np.zeros(bsz, dtype=bool)
-    ee = EndEffector(np.stack([s.start[:3] for s in specs]), np.stack([s.start[3:7] for s in specs]))
-
-    masks = lay.masks[:, :6]  # (M, 6)
-    n_modes = masks.shape[0]
-    has_twist = masks.any(axis=1)
-    rs = cfg.rot_scale
-    weights = np.array([1.0, 1.0, 1.0, rs, rs, rs])
-    tol_dof = cfg.done_fraction * np.array(
-        [cfg.pos_tol_m / math.sqrt(3)] * 3 + [rs * math.radians(cfg.rot_tol_deg) / math.sqrt(3)] * 3
-    )
-    tol_mode = np.sqrt((masks * tol_dof**2).sum(axis=1))
-    rot_mode = masks[:, 3:].any(axis=1) & ~masks[:, :3].any(axis=1)
-    if snp:
-        v_dof = np.array([cfg.snp_v_lin] * 3 + [cfg.snp_v_rot] * 3)
-        if (masks.sum(axis=1) > 1).any():
-            raise SimulationError(f"interface {traits.interface}: Sip-N-Puff modes must drive one DoF each")
-        mode_dof = np.where(has_twist, masks.argmax(axis=1), -1)
-    else:
-        v_dof = np.array([cfg.joystick_v_lin] * 3 + [cfg.joystick_v_rot] * 3)
-    v_mode_w = np.where(rot_mode, cfg.joystick_v_rot * rs, cfg.joystick_v_lin)  # weighted full speed
-    dof_index = [np.flatnonzero(m) for m in masks]  # which DoFs feed which joystick axes
-    th = cfg.thresholds
-    soft_band = th.soft - th.epsilon
-
-    n_axes = 1 if snp else 3
-    n_buttons = 1 if snp else 3  # snp: [goal_change]; joystick: [next, previous, goal_change]
-    buf = _Buffers(bsz, n_steps_max, goals.shape[1], n_axes, n_buttons)
-
-    mode = np.zeros(bsz, dtype=np.int64)
-    busy_until = np.full(bsz, traits.reaction_s)
-    target = np.full(bsz, -1, dtype=np.int64)
-    press_t0 = np.zeros(bsz)
-    prev_hard = np.zeros(bsz, dtype=bool)
-    active = np.ones(bsz, dtype=bool)
-    reached_any = np.zeros(bsz, dtype=bool)
-    n_steps = np.zeros(bsz, dtype=np.int64)
-    reached_t = np.full(bsz, np.nan)
+    for sp in specs:
+        if sp.goals.ndim != 2 or sp.goals.shape[1] != 7:
+            raise SimulationError(f"trial {sp.trial_id}: goals must be (G, 7)")
+    goals, _ = pad_goals([sp.goals for sp in specs])
+    first = np.array([sp.goal for sp in specs], dtype=np.int64)
+    ee = EndEffector(np.stack([sp.start[:3] for sp in specs]), np.stack([sp.start[3:7] for sp in specs]))
+    e0 = np.maximum(np.linalg.norm(weighted_error(ee.x, ee.q, goals, first, im.weights), axis=1), 1e-9)
+    batch = TrialBatch(goals, np.array([sp.change_to for sp in specs], dtype=np.int64),
+                       np.array([sp.change_at for sp in specs], dtype=float), e0)
+    buf = _Buffers(bsz, n_steps_max, goals.shape[1], im.n_axes, im.n_buttons)
     changes: list[list[GoalChange]] = [[] for _ in specs]
-    pull = np.zeros((bsz, 6))  # what the assistance added to the user's command last step (u_robot − u_h)
-    resist_until = np.full(bsz, -np.inf)  # the user resists a pull against its intent until then
-    fresh = np.ones(bsz, dtype=bool)  # the first mode decision of the trial (or after a change of intent)
-    last_arrival = np.full(bsz, -np.inf)  # when the user last arrived in a mode (no resist switch before + hold)
-
-    e_first = pose_error(ee.x, ee.q, goals[np.arange(bsz), cur_goal]) * weights
-    e0 = np.maximum(np.linalg.norm(e_first, axis=1), 1e-9)
-    rho = math.exp(-dt / max(traits.noise_tau_s, 1e-6))
-    innov = math.sqrt(1.0 - rho**2)
-    noise = rng.standard_normal((bsz, 6))
-    tremor = rng.standard_normal((bsz, 6))
-    sigma = math.radians(traits.noise_deg)
-    pressure_fluct = rng.standard_normal(bsz)
-    lapse = rng.standard_normal(bsz)
-    rho_lapse = math.exp(-dt / cfg.noise_tail_tau_s)
-    rows = np.arange(bsz)
+    s = initial_state(first, traits, rng)
 
     for k in range(n_steps_max):
         t = k / cfg.rate_hz
-        # Random draws happen for every row every step, so each trial's stream does not depend on
-        # when the other trials of the batch end.
-        xi_noise = rng.standard_normal((bsz, 6))
-        xi_tremor = rng.standard_normal((bsz, 6))
-        xi_p = rng.standard_normal(bsz)
-        xi_hard = rng.standard_normal(bsz)
-        xi_idle = rng.standard_normal(bsz)
-        xi_lapse = rng.standard_normal(bsz)
-        noise = rho * noise + innov * xi_noise
-        tremor = 0.5 * tremor + math.sqrt(0.75) * xi_tremor  # short-correlated tremor (~0.15 s)
-        pressure_fluct = 0.7 * pressure_fluct + math.sqrt(0.51) * xi_p
-        lapse = rho_lapse * lapse + math.sqrt(1.0 - rho_lapse**2) * xi_lapse
-
-        buf.x[:, k], buf.q[:, k], buf.mode[:, k] = ee.x, ee.q, mode
-        buttons = np.zeros((bsz, n_buttons))
-
-        # Change of intent: press the goal-change button, re-plan after a reaction time.
-        err_w = pose_error(ee.x, ee.q, goals[rows, cur_goal]) * weights
-        progress = 1.0 - np.linalg.norm(err_w, axis=1) / e0
-        chg = active & (change_to >= 0) & ~changed & (progress >= change_at)
+        draws = draw_step(rng, bsz)
+        s = advance_noise(s, draws, nm)
+        buf.x[:, k], buf.q[:, k], buf.mode[:, k] = ee.x, ee.q, s.mode
+        err_w = weighted_error(ee.x, ee.q, goals, s.goal, im.weights)
+        before = s
+        s, chg = change_of_intent(s, err_w, batch, t, traits.reaction_s)
         if chg.any():
             for i in np.flatnonzero(chg):
-                changes[i].append(GoalChange(t, specs[i].goal_names[cur_goal[i]], specs[i].goal_names[change_to[i]]))
-            cur_goal = np.where(chg, change_to, cur_goal)
-            changed |= chg
-            busy_until = np.where(chg, t + traits.reaction_s, busy_until)
-            target = np.where(chg, -1, target)
-            fresh |= chg
-            buttons[chg, n_buttons - 1] = 1.0
-            err_w = pose_error(ee.x, ee.q, goals[rows, cur_goal]) * weights
-        buf.true_goal[:, k] = cur_goal
-        err = err_w / weights
-        reached = (np.linalg.norm(err[:, :3], axis=1) < cfg.pos_tol_m) & (
-            np.linalg.norm(err[:, 3:], axis=1) < math.radians(cfg.rot_tol_deg)
-        )
-        finishing = active & reached & ~reached_any  # the step the goal is reached
-        live = active & ~reached
-
-        # Resisting (shared trials only): the arm moves against the intent (the assistance's part of the
-        # executed command has a component against the error) → push harder, directly away from the pull.
-        d_hat, _ = _unit(err_w)
-        pull_w = pull * weights
-        against = -(pull_w * d_hat).sum(axis=1)
-        resist_until = np.where(live & (against > cfg.resist_threshold), t + cfg.resist_hold_s, resist_until)
-        resisting = live & (t <= resist_until + 1e-9)
-        pull_hat, _ = _unit(pull_w)
-        d_resist = np.where(resisting[:, None], d_hat - cfg.resist_away * pull_hat, d_hat)
-
-        # Mode selection (greedy: finish the active mode, then the mode with most error left).
-        share = np.sqrt((err_w[:, None, :] ** 2 * masks[None]).sum(axis=2))  # (B, M)
-        share = np.where(has_twist[None], share, -np.inf)
-        r_cur = share[rows, mode]
-        done_cur = ~(r_cur >= tol_mode[mode])
-        other = share.copy()
-        other[rows, mode] = -np.inf
-        best = other.argmax(axis=1)
-        r_best = other[rows, best]
-        deciding = live & (t >= busy_until - 1e-9) & (target < 0)
-        want_switch = deciding & done_cur & (r_best >= tol_mode[best])
-        # Plan at a (re)start: begin with the mode that has by far the most error left, not the active one.
-        want_switch |= deciding & fresh & (r_cur < cfg.plan_ratio * r_best) & (r_best >= tol_mode[best])
-        fresh &= ~deciding
-        if snp and cfg.resist_switch:
-            # Resisting on a one-DoF interface: switch to the mode whose axis best opposes the pull (the
-            # largest component of the resisting direction), unless just arrived in a mode.
-            res_share = np.abs(d_resist[:, None, :] * masks[None]).max(axis=2)
-            res_share = np.where(has_twist[None] & (share >= tol_mode[None]), res_share, -np.inf)
-            res_best = res_share.argmax(axis=1)
-            res_switch = (deciding & resisting & ~want_switch & (res_best != mode)
-                          & (res_share[rows, res_best] > 1.5 * np.maximum(res_share[rows, mode], 0.0))
-                          & (t >= last_arrival + cfg.resist_hold_s - 1e-9))
-            want_switch |= res_switch
-            best = np.where(res_switch, res_best, best)
-        target = np.where(want_switch, best, target)
-        press_t0 = np.where(want_switch, t, press_t0)
-        moving = deciding & ~done_cur
-
-        # Switching: one press per mode passed, shortest way round the cycle.
-        switching = live & (target >= 0)
-        elapsed = t - press_t0
-        period_over = switching & (elapsed >= traits.switch_s - 1e-9)
-        arrived = period_over & (mode == target)
-        target = np.where(arrived, -1, target)
-        busy_until = np.where(arrived, t, busy_until)
-        last_arrival = np.where(arrived, t, last_arrival)
-        switching &= ~arrived
-        restart = period_over & ~arrived
-        press_t0 = np.where(restart, t, press_t0)
-        elapsed = np.where(restart, 0.0, elapsed)
-        pressing = switching & (elapsed < cfg.press_hold_s - 1e-9)
-        forward = ((target - mode) % n_modes) <= n_modes // 2
-        if arrived.any():
-            # It can act in the new mode right away this step if the switch time is over.
-            share_now = share[rows, mode]
-            moving |= arrived & (share_now >= tol_mode[mode])
-
-        # Commands along the noisy intended direction, restricted to the active mode.
-        if not snp:  # a one-DoF interface has only the axis's sign: the user keeps heading for its goal
-            d_hat = np.where(resisting[:, None], _unit(d_resist)[0], d_hat)
-        perp = noise - (noise * d_hat).sum(axis=1, keepdims=True) * d_hat
-        p_hat, p_norm = _unit(perp)
-        # Heavy-tailed angle: a slowly varying log-normal scale (E[m²] = 1 keeps the RMS at noise_deg).
-        scale = np.exp(cfg.noise_tail * lapse - cfg.noise_tail**2)
-        phi = np.minimum(sigma * scale * p_norm / math.sqrt(5.0), math.pi)
-        d_noisy = np.cos(phi)[:, None] * d_hat + np.sin(phi)[:, None] * p_hat
-        mode_mask = masks[mode]  # (B, 6)
-        c = np.where(mode_mask, d_noisy, 0.0)
-        u_h = np.zeros((bsz, 6))
-        axes = np.zeros((bsz, n_axes))
-        intended = np.full(bsz, -1, dtype=np.int64)
-        new_mode = mode.copy()
-        if snp:
-            dof = mode_dof[mode]
-            ci = c[rows, np.maximum(dof, 0)]
-            move = moving & (dof >= 0) & (np.abs(ci) > 1e-12)
-            # Soft puff moves + along the mode axis, soft sip moves − (sip > 0 pressure, puff < 0).
-            soft_level = th.epsilon + soft_band * (traits.snp_soft + traits.snp_sd * pressure_fluct)
-            hard_level = np.minimum(th.hard + (1.0 - th.hard) * traits.snp_hard + 0.03 * xi_hard, 1.0)
-            idle_p = 0.15 * th.epsilon * np.tanh(xi_idle)
-            p = idle_p.copy()
-            p = np.where(move, np.where(ci > 0, -soft_level, soft_level), p)
-            p = np.where(pressing, np.where(forward, hard_level, -hard_level), p)
-            intended = np.where(move, np.where(ci > 0, SOFT_PUFF, SOFT_SIP), NONE_LABEL)
-            intended = np.where(pressing, np.where(forward, HARD_SIP, HARD_PUFF), intended)
-            intended = np.where(live | finishing, intended, -1)
-            p = np.where(active & ~finishing, p, idle_p)
-            label = classify_pressure(p, th)
-            executed_dir = np.where(label == SOFT_PUFF, 1.0, np.where(label == SOFT_SIP, -1.0, 0.0))
-            ok = active & ~finishing & (dof >= 0)
-            u_h[rows[ok], dof[ok]] = executed_dir[ok] * v_dof[dof[ok]]
-            hard = (label == HARD_SIP) | (label == HARD_PUFF)
-            edge = active & ~finishing & hard & ~prev_hard
-            new_mode = np.where(edge, (mode + np.where(label == HARD_SIP, 1, -1)) % n_modes, mode)
-            prev_hard = hard
-            axes[:, 0] = p
+                names = specs[i].goal_names
+                changes[i].append(GoalChange(t, names[before.goal[i]], names[batch.change_to[i]]))
+            err_w = weighted_error(ee.x, ee.q, goals, s.goal, im.weights)
+        buf.true_goal[:, k] = s.goal
+        status = goal_status(err_w, im.weights, cfg, s.active, s.reached)
+        s, head = resistance(s, err_w, status.live, t, im.weights, cfg)
+        s, choice = choose_mode(s, err_w, head, status.live, t, im, cfg)
+        s, presses = press_switches(s, choice, status.live, t, im, cfg, traits.switch_s)
+        mode_mask = im.masks[s.mode]
+        c = np.where(mode_mask, intended_direction(steering_direction(head, im.snp), s.noise, s.lapse, nm), 0.0)
+        if im.snp:
+            cmd = snp_command(c, s, presses, status, draws, traits, im)
         else:
-            c_hat, c_norm = _unit(c)
-            mag = np.clip(r_cur / (traits.approach_s * v_mode_w[mode]), cfg.min_deflection, traits.speed)
-            # Resisting: full deflection, but not beyond what the remaining error allows.
-            push = np.minimum(cfg.resist_deflection, r_cur / (cfg.resist_approach_s * v_mode_w[mode]))
-            mag = np.where(resisting, np.maximum(mag, push), mag)
-            defl = c_hat * mag[:, None]
-            defl = defl + traits.tremor * np.where(mode_mask, tremor, 0.0)
-            defl = np.where(np.abs(defl) < traits.deadband, 0.0, np.clip(defl, -1.0, 1.0))
-            defl = np.where((moving & (c_norm > 1e-12))[:, None], defl, 0.0)
-            if traits.tremor > 0:  # a trembling hand deflects the stick even while not commanding
-                idle = live & ~moving & ~pressing
-                shake = traits.tremor * np.where(mode_mask, tremor, 0.0)
-                shake = np.where(np.abs(shake) < traits.deadband, 0.0, shake)
-                defl = np.where(idle[:, None], shake, defl)
-            u_h = defl * v_dof
-            for m in range(n_modes):
-                sel = mode == m
-                if sel.any() and dof_index[m].size:
-                    idx = dof_index[m][:n_axes]
-                    axes[sel, : idx.size] = defl[sel][:, idx]
-            press = pressing & ~prev_hard
-            buttons[pressing & forward, 0] = 1.0
-            buttons[pressing & ~forward, 1] = 1.0
-            new_mode = np.where(press, (mode + np.where(forward, 1, -1)) % n_modes, mode)
-            prev_hard = pressing
-        u_h = np.where(live[:, None], u_h, 0.0)
-
-        u_robot = u_h.copy()
-        for idx, helper in groups:
-            step = helper.step(ee.x[idx], ee.q[idx], u_h[idx], mode_mask[idx])
-            u_robot[idx], _ = assisted_command(u_h[idx], step.u_r, step.alpha, live[idx])
-            buf.alpha[idx, k], buf.confidence[idx, k] = step.alpha, step.confidence
-            buf.predicted[idx, k], buf.u_r[idx, k] = step.predicted_goal, step.u_r
-            buf.belief[idx, k, : step.belief.shape[1]] = step.belief
-        u_robot = np.where(live[:, None], u_robot, 0.0)
-        pull = u_robot - u_h
-        buf.u_h[:, k], buf.u_robot[:, k] = u_h, u_robot
-        buf.axes[:, k], buf.buttons[:, k], buf.intended[:, k] = axes, buttons, intended
-
-        reached_t = np.where(finishing, t, reached_t)
-        reached_any |= finishing
-        n_steps = np.where(active, k + 1, n_steps)
-        ee.step(u_robot, dt, live)
-        mode = np.where(live, new_mode, mode)
-        active = live | finishing  # one more (still) step after reaching, so `end` follows `goal_reached`
-        if not active.any():
+            cmd = joystick_command(c, s, choice, presses, head, status, traits, im, cfg)
+        u_robot, assist = blend_assistance(ee.x, ee.q, cmd.u_h, mode_mask, status.live, s.active, groups)
+        buf.record(k, cmd, raw_buttons(chg, presses, im), u_robot, assist)
+        s = end_step(s, status, cmd, u_robot - cmd.u_h, k, t)
+        ee.step(u_robot, cfg.dt, status.live)  # integration: the end effector moves by the executed twist
+        if not s.active.any():
             break
 
+    lay = layout(traits.interface)
     return [
-        _to_trial(i, specs[i], buf, int(n_steps[i]), float(reached_t[i]), changes[i], lay, cfg, bool(assisted[i]))
+        _to_trial(i, specs[i], buf, int(s.n_steps[i]), float(s.reached_t[i]), changes[i], lay, cfg,
+                  bool(assisted[i]))
         for i in range(bsz)
     ]
 
@@ -534,7 +915,7 @@ def _to_trial(
     if np.isfinite(reached_t):
         events.append(TrialEvent(reached_t, "goal_reached", final_goal))
     events.append(TrialEvent(float(t[-1]), "end", final_goal))
-    optional: dict[str, Any] = {}
+    optional: dict[str, FloatArray | IntArray] = {}
     if assisted:
         optional = {
             "alpha": buf.alpha[i, :n], "confidence": buf.confidence[i, :n],
