@@ -14,12 +14,13 @@ from scipy.spatial import cKDTree
 # The container and its constructor live in the leaf module; re-exported here.
 from sa_cli.data import MM_MEDIAN_RANGE as MM_MEDIAN_RANGE
 from sa_cli.data import Cloud as Cloud
+from sa_cli.data import FloatArray, IntArray
 from sa_cli.data import detect_units as detect_units
 from sa_cli.data import make_cloud as make_cloud
 from sa_cli.data import unpack_rgb as unpack_rgb
 
 
-def camera_pose_from_transform(world_from_camera: np.ndarray) -> tuple[float, np.ndarray]:
+def camera_pose_from_transform(world_from_camera: FloatArray) -> tuple[float, FloatArray]:
     """Camera height above the ground and the up axis in the camera frame, from its world pose.
 
     The world is z-up with the ground at z = 0 (the PyBullet scenes; ROS ``map``/``odom`` frames).
@@ -34,7 +35,7 @@ def camera_pose_from_transform(world_from_camera: np.ndarray) -> tuple[float, np
     return float(m[2, 3]), m[:3, :3].T @ np.array([0.0, 0.0, 1.0])
 
 
-def voxel_downsample(xyz: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+def voxel_downsample(xyz: FloatArray, voxel: float) -> tuple[FloatArray, IntArray]:
     """Voxel-grid filter (PCL ``VoxelGrid`` semantics: one centroid per occupied voxel).
 
     Args:
@@ -65,14 +66,14 @@ def voxel_downsample(xyz: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndar
 
 
 def estimate_normals(
-    xyz: np.ndarray,
+    xyz: FloatArray,
     radius: float,
     *,
-    viewpoint: np.ndarray | None = None,
+    viewpoint: FloatArray | None = None,
     min_neighbours: int = 3,
     max_neighbours: int = 32,
     tree: cKDTree | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray]:
     """Normals by PCA of each point's radius neighbourhood (PCL ``NormalEstimation``).
 
     The normal is the eigenvector of the smallest eigenvalue of the neighbourhood covariance, flipped
@@ -124,7 +125,7 @@ def estimate_normals(
     return normals, curvature
 
 
-def plane_basis(normal: np.ndarray, forward: np.ndarray | None = None) -> np.ndarray:
+def plane_basis(normal: FloatArray, forward: FloatArray | None = None) -> FloatArray:
     """An orthonormal basis (3, 3) whose rows are (u, v, n) with n = `normal`.
 
     Args:
@@ -146,22 +147,24 @@ def plane_basis(normal: np.ndarray, forward: np.ndarray | None = None) -> np.nda
     return np.stack([u, v, n])
 
 
-def project(xyz: np.ndarray, rows: np.ndarray) -> np.ndarray:
+def project(xyz: FloatArray, rows: FloatArray) -> FloatArray:
     """Coordinates of (N, 3) points along the rows of a (k, 3) matrix: ``xyz @ rows.T``.
 
     Computed with `np.einsum` rather than BLAS: for an inner dimension of 3 it is as fast
     single-threaded and does not stall when BLAS threads compete for busy cores (measured 10×
     faster on a loaded 2-core machine for 300k points).
     """
-    return np.einsum("ij,kj->ik", np.asarray(xyz, dtype=np.float64), np.asarray(rows, dtype=np.float64))
+    out: FloatArray = np.einsum("ij,kj->ik", np.asarray(xyz, dtype=np.float64), np.asarray(rows, dtype=np.float64))
+    return out
 
 
-def dot3(xyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+def dot3(xyz: FloatArray, v: FloatArray) -> FloatArray:
     """``xyz @ v`` for (N, 3) points and a (3,) vector, without BLAS (see `project`)."""
-    return np.einsum("ij,j->i", np.asarray(xyz, dtype=np.float64), np.asarray(v, dtype=np.float64))
+    out: FloatArray = np.einsum("ij,j->i", np.asarray(xyz, dtype=np.float64), np.asarray(v, dtype=np.float64))
+    return out
 
 
-def transform_points(xyz: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+def transform_points(xyz: FloatArray, matrix: FloatArray) -> FloatArray:
     """Apply a 4×4 homogeneous transform to (N, 3) points."""
     m = np.asarray(matrix, dtype=np.float64)
     return project(xyz, m[:3, :3]) + m[:3, 3]

@@ -33,16 +33,19 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sa_cli.algorithms.perception.cloud import dot3, estimate_normals, plane_basis, project, voxel_downsample
-from sa_cli.algorithms.perception.segment import (
+from sa_cli.algorithms.perception.geometry2d import (
+    Rectangle,
     convex_hull_2d,
-    euclidean_clusters,
-    horizontal_planes,
     hough_circle,
     min_area_rectangle,
     points_in_convex_polygon,
+    polygon_area,
     ransac_circle,
     sample_polygon,
 )
+from sa_cli.algorithms.perception.ransac import HorizontalPlane, horizontal_planes, lsq_plane, ransac_plane
+from sa_cli.algorithms.perception.segment import euclidean_clusters
+from sa_cli.data import BoolArray, FloatArray, IntArray
 from sa_cli.errors import ConfigError
 
 INCH = 0.0254
@@ -197,9 +200,9 @@ class Structure:
     shape: str
     height: float
     n_points: int
-    hull: np.ndarray
-    corners: np.ndarray | None
-    center: np.ndarray
+    hull: FloatArray
+    corners: FloatArray | None
+    center: FloatArray
     radius: float | None
     circle_support: float
     n_objects: int
@@ -224,8 +227,8 @@ class DockingLocation:
         reason: why.
     """
 
-    position: np.ndarray
-    ground: np.ndarray
+    position: FloatArray
+    ground: FloatArray
     yaw: float
     structure_id: int
     shape: str
@@ -257,7 +260,7 @@ class DockingResult:
 # candidate sampling rules (shared with the ground-truth generator in sa_cli.sim.scenes)
 
 
-def edge_candidates(a: np.ndarray, b: np.ndarray, cfg: DockingConfig) -> np.ndarray:
+def edge_candidates(a: FloatArray, b: FloatArray, cfg: DockingConfig) -> FloatArray:
     """Candidate centres along the edge a→b: the midpoint, then every `edge_step` both ways.
 
     A box side must stay `corner_clearance` from each corner (corners excluded), so centres lie in
@@ -276,7 +279,7 @@ def edge_candidates(a: np.ndarray, b: np.ndarray, cfg: DockingConfig) -> np.ndar
     return a + (s / length)[:, None] * (b - a)
 
 
-def circle_candidates(center: np.ndarray, radius: float, toward: np.ndarray, cfg: DockingConfig) -> np.ndarray:
+def circle_candidates(center: FloatArray, radius: float, toward: FloatArray, cfg: DockingConfig) -> FloatArray:
     """Candidates every `edge_step` of arc around a circle, the first on the ray toward `toward`.
 
     Returns:
@@ -291,8 +294,8 @@ def circle_candidates(center: np.ndarray, radius: float, toward: np.ndarray, cfg
 
 
 def nearest_boundary_point(
-    point: np.ndarray, corners: np.ndarray | None, center: np.ndarray, radius: float | None, cfg: DockingConfig
-) -> tuple[np.ndarray, int]:
+    point: FloatArray, corners: FloatArray | None, center: FloatArray, radius: float | None, cfg: DockingConfig
+) -> tuple[FloatArray, int]:
     """Nearest admissible boundary point to `point` (object anchoring) and its edge (−1: circle).
 
     On a rectangle the foot point on the nearest edge long enough for the box is clamped into the
@@ -300,10 +303,11 @@ def nearest_boundary_point(
     """
     p = np.asarray(point, dtype=np.float64)
     if corners is None:
+        assert radius is not None  # a circle (no corners) has a radius
         d = p - center
-        n = np.linalg.norm(d)
-        d = d / n if n > 0 else np.array([1.0, 0.0])
-        return center + float(radius) * d, -1
+        n = float(np.linalg.norm(d))
+        unit: FloatArray = d / n if n > 0 else np.array([1.0, 0.0])
+        return center + radius * unit, -1
     best = (np.inf, p, 0)
     lengths = [float(np.linalg.norm(corners[(i + 1) % 4] - corners[i])) for i in range(4)]
     lo = cfg.box_width / 2 + cfg.corner_clearance
@@ -321,7 +325,7 @@ def nearest_boundary_point(
     return best[1], best[2]
 
 
-def box_footprint(position: np.ndarray, inward: np.ndarray, cfg: DockingConfig) -> np.ndarray:
+def box_footprint(position: FloatArray, inward: FloatArray, cfg: DockingConfig) -> FloatArray:
     """(4, 2) counter-clockwise corners of the ADA box footprint at `position`, reaching `inward`."""
     n = np.asarray(inward, dtype=np.float64) / np.linalg.norm(inward)
     t = np.array([-n[1], n[0]])
@@ -337,7 +341,7 @@ def box_footprint(position: np.ndarray, inward: np.ndarray, cfg: DockingConfig) 
 # --------------------------------------------------------------------------------------------
 
 
-def _boundary_cells(points: np.ndarray, cell: float) -> np.ndarray:
+def _boundary_cells(points: FloatArray, cell: float) -> FloatArray:
     """Centres of occupied grid cells that have an empty 4-neighbour."""
     ij = np.floor(points / cell).astype(np.int64)
     lo = ij.min(axis=0) - 1
@@ -350,10 +354,174 @@ def _boundary_cells(points: np.ndarray, cell: float) -> np.ndarray:
     inner[0, :] = inner[-1, :] = inner[:, 0] = inner[:, -1] = False
     edge = grid & ~inner
     bi = np.argwhere(edge)
-    return (bi + lo + 0.5) * cell
+    return np.asarray((bi + lo + 0.5) * cell, dtype=np.float64)
 
 
-def _classify(region2: np.ndarray, cfg: DockingConfig, seed: np.random.SeedSequence) -> dict:
+# --------------------------------------------------------------------------------------------
+# the steps of `detect_docking` (module docstring; dissertation §5.2), each a function of the one before
+
+
+@dataclass(frozen=True)
+class GroundView:
+    """The cloud in ground coordinates (step 0 of `detect_docking`).
+
+    Attributes:
+        xyz: (N, 3) the points in the camera frame.
+        basis: (3, 3) rows u, v, up: u, v span the ground plane (v the camera's forward projected on it).
+        ground: (N, 2) ground coordinates (u, v) of every point.
+        height: (N,) height of every point above the ground.
+    """
+
+    xyz: FloatArray
+    basis: FloatArray
+    ground: FloatArray
+    height: FloatArray
+
+
+@dataclass(frozen=True)
+class SurfaceRegion:
+    """A surface candidate of steps 1–2: a region of one horizontal plane's inliers.
+
+    Attributes:
+        indices: indices of its points into the cloud.
+        height: the plane's median inlier height above the ground (m).
+    """
+
+    indices: IntArray
+    height: float
+
+
+@dataclass(frozen=True)
+class SurfaceShape:
+    """Step 3: the shape of a surface region in ground coordinates.
+
+    Attributes:
+        hull: (K, 2) convex hull.
+        rect: its minimum-area rectangle.
+        support: Hough support of the best circle (0 when none).
+        shape: "rectangular" or "circular".
+        center: (2,) rectangle centre, or the fitted circle's centre.
+        radius: circle radius (m), None for rectangles.
+        corners: (4, 2) rectangle corners (counter-clockwise), None for circles.
+    """
+
+    hull: FloatArray
+    rect: Rectangle
+    support: float
+    shape: str
+    center: FloatArray
+    radius: float | None
+    corners: FloatArray | None
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """Steps 4–5: a docking candidate on a surface boundary.
+
+    Attributes:
+        ground: (2,) boundary point (ground coordinates).
+        inward: (2,) direction from it toward the surface (not normalized).
+        edge: rectangle edge index, −1 on a circle.
+        anchored: it came from an object on the surface.
+    """
+
+    ground: FloatArray
+    inward: FloatArray
+    edge: int
+    anchored: bool
+
+
+@dataclass(frozen=True)
+class ClearanceScene:
+    """What steps 6–7 test every candidate's ADA box against.
+
+    Attributes:
+        band: (M, 2) ground coordinates of the points between `floor_margin` and `box_height`.
+        ranges: the cloud's range image (``visibility="range"``), else None.
+        surfaces: (hull, height) of every surface (``visibility="surfaces"``).
+        az_range: observed azimuth range (rad) of the cloud (``visibility="surfaces"``).
+        el_range: observed elevation range (rad).
+    """
+
+    band: FloatArray
+    ranges: RangeImage | None
+    surfaces: tuple[tuple[FloatArray, float], ...]
+    az_range: tuple[float, float]
+    el_range: tuple[float, float]
+
+
+def ground_view(xyz: FloatArray, cfg: DockingConfig) -> GroundView:
+    """Step 0: ground coordinates and heights of every point from the camera height and up axis."""
+    pts = np.asarray(xyz, dtype=np.float64)
+    up = np.asarray(cfg.up_axis, dtype=np.float64)
+    up = up / np.linalg.norm(up)
+    basis = plane_basis(up, forward=np.array([0.0, 0.0, 1.0]))
+    return GroundView(xyz=pts, basis=basis, ground=project(pts, basis[:2]),
+                      height=cfg.camera_height + dot3(pts, basis[2]))
+
+
+def upward_points(view: GroundView, cfg: DockingConfig) -> tuple[IntArray, IntArray]:
+    """Step 1a: the points near or above τ, and those of them on upward-facing surfaces.
+
+    RANSAC then runs only on points whose voxel normal (`estimate_normals` of a `normal_voxel` grid,
+    `normal_radius`) is within `normal_max_angle_deg` of up: faster, and slices of vertical surfaces
+    (chair backs, legs, walls) no longer pose as planes.
+
+    Returns:
+        (high_all, high): indices of the points at least τ − 2·`plane_threshold` high, and the screened ones.
+    """
+    up = view.basis[2]
+    high_all = np.flatnonzero(view.height >= cfg.min_height - 2 * cfg.plane_threshold).astype(np.int64)
+    high = high_all
+    if len(high):
+        centres, inverse = voxel_downsample(view.xyz[high], cfg.normal_voxel)
+        normals, _ = estimate_normals(centres, cfg.normal_radius, min_neighbours=4, max_neighbours=16)
+        flat = np.abs(normals @ up) >= np.cos(np.radians(cfg.normal_max_angle_deg))
+        high = high[flat[inverse]]
+    return high_all, high
+
+
+def surface_planes(view: GroundView, high: IntArray, cfg: DockingConfig, seed: int) -> list[HorizontalPlane]:
+    """Step 1b: horizontal RANSAC planes at least τ above the ground among the screened points."""
+    return horizontal_planes(
+        view.xyz[high], up=view.basis[2], camera_height=cfg.camera_height, threshold=cfg.plane_threshold,
+        min_points=cfg.min_points, max_angle_deg=cfg.plane_max_tilt_deg, min_height=cfg.min_height,
+        max_planes=cfg.max_planes, seed=seed,
+    )
+
+
+def surface_regions(view: GroundView, high_all: IntArray, high: IntArray, planes: list[HorizontalPlane],
+                    cfg: DockingConfig) -> list[SurfaceRegion]:
+    """Step 2: each plane's inliers (with its rim given back) as regions of ≥ η points and ≥ the minimum width.
+
+    The rim: the surface's edge voxels mix in the vertical edge face, so their normals tilt; the slab
+    points of the unscreened cloud within one voxel of a screened inlier are given back. Pieces cut apart
+    by the occlusion shadows of objects on the surface are re-joined (`_merge_parts`).
+    """
+    xyz, ground, height = view.xyz, view.ground, view.height
+    regions: list[SurfaceRegion] = []
+    for pl in planes:
+        idx = high[pl.inliers]
+        slab = high_all[np.abs(dot3(xyz[high_all], pl.coefficients[:3]) + pl.coefficients[3]) <= cfg.plane_threshold]
+        if len(slab) and len(idx):
+            d, _ = cKDTree(ground[idx]).query(ground[slab], distance_upper_bound=cfg.normal_voxel)
+            idx = np.union1d(idx, slab[np.isfinite(d)])
+        h_med = float(np.median(height[idx]))
+        parts = euclidean_clusters(xyz[idx], cfg.region_tolerance, min_size=max(cfg.min_points // 10, 3))
+        for g in _merge_parts([idx[g] for g in parts], ground, cfg):
+            if len(g) < cfg.min_points:
+                continue
+            try:
+                width = min_area_rectangle(ground[g]).size[1]
+            except ValueError:
+                continue
+            if width >= cfg.min_surface_width:
+                regions.append(SurfaceRegion(indices=g, height=h_med))
+    return regions
+
+
+def classify_surface(region2: FloatArray, cfg: DockingConfig, seed: np.random.SeedSequence) -> SurfaceShape:
+    """Step 3: circular (a strong Hough circle on the hull outline, refined by RANSAC) or rectangular."""
     hull = convex_hull_2d(region2)
     rect = min_area_rectangle(hull)
     outline = sample_polygon(hull, cfg.hough_cell)
@@ -362,19 +530,124 @@ def _classify(region2: np.ndarray, cfg: DockingConfig, seed: np.random.SeedSeque
     r_max = 0.55 * rect.size[0] + cfg.hough_cell
     circle = hough_circle(outline, cell=cfg.hough_cell, r_min=r_min, r_max=r_max)
     support = circle.support if circle is not None else 0.0
-    out = {"hull": hull, "rect": rect, "support": support, "shape": "rectangular", "center": rect.center,
-           "radius": None, "corners": rect.corners}
-    if circle is not None and support >= cfg.circle_support:
-        boundary = sample_polygon(hull, cfg.hough_cell / 2)
-        fit = ransac_circle(boundary, cfg.circle_threshold, seed=seed,
-                            r_min=0.5 * circle.radius, r_max=1.5 * circle.radius)
-        centre, radius = (fit.center, fit.radius) if fit is not None else (circle.center, circle.radius)
-        out.update(shape="circular", center=centre, radius=float(radius), corners=None)
-    return out
+    if circle is None or support < cfg.circle_support:
+        return SurfaceShape(hull=hull, rect=rect, support=support, shape="rectangular", center=rect.center,
+                            radius=None, corners=rect.corners)
+    boundary = sample_polygon(hull, cfg.hough_cell / 2)
+    fit = ransac_circle(boundary, cfg.circle_threshold, seed=seed, r_min=0.5 * circle.radius, r_max=1.5 * circle.radius)
+    centre, radius = (fit.center, fit.radius) if fit is not None else (circle.center, circle.radius)
+    return SurfaceShape(hull=hull, rect=rect, support=support, shape="circular", center=centre,
+                        radius=float(radius), corners=None)
 
 
-def _visibility(samples: np.ndarray, sample_h: np.ndarray, structures_geo: list[tuple[np.ndarray, float]],
-                cfg: DockingConfig, az_range: tuple[float, float], el_range: tuple[float, float]) -> np.ndarray:
+def surface_objects(view: GroundView, region: SurfaceRegion, shape: SurfaceShape, cfg: DockingConfig,
+                    ) -> list[FloatArray]:
+    """Step 5a: anchors of the objects 2–15 cm above the surface, largest cluster first.
+
+    A cluster whose boundary cells hold a Hough circle of plate size covering `plate_coverage` of its
+    circumference is a place setting and anchors at the circle's centre; any other object at its centroid.
+    None with ``anchoring="edges"``.
+    """
+    rel = view.height - region.height
+    on = np.flatnonzero((rel >= cfg.object_min_height) & (rel <= cfg.object_max_height))
+    anchors: list[FloatArray] = []
+    if not len(on) or cfg.anchoring == "edges":
+        return anchors
+    on = on[points_in_convex_polygon(view.ground[on], shape.hull, margin=-0.02)]
+    for g in euclidean_clusters(view.xyz[on], cfg.object_tolerance, min_size=cfg.object_min_points):
+        cell = cfg.hough_cell
+        pts = view.ground[on[g]]
+        c = hough_circle(_boundary_cells(pts, cell), cell=cell, r_min=cfg.plate_min_radius, r_max=cfg.plate_max_radius)
+        anchors.append(c.center if c is not None and c.coverage >= cfg.plate_coverage else pts.mean(axis=0))
+    return anchors
+
+
+def surface_candidates(shape: SurfaceShape, anchors: list[FloatArray], cfg: DockingConfig) -> list[Candidate]:
+    """Steps 4 and 5b: the candidates of one surface.
+
+    With anchors (``anchoring`` "objects", or "auto" when objects were found): the nearest admissible
+    boundary point of each, one per `edge_step` of boundary. Otherwise every `edge_step` along each
+    rectangle edge (`edge_candidates`) or around the circle from the point nearest the camera
+    (`circle_candidates`).
+    """
+    cands: list[Candidate] = []
+    if cfg.anchoring == "objects" or (cfg.anchoring == "auto" and anchors):
+        for a in anchors:
+            q, e = nearest_boundary_point(a, shape.corners, shape.center, shape.radius, cfg)
+            if any(np.linalg.norm(q - c.ground) < cfg.edge_step for c in cands):
+                continue
+            inward = shape.center - q if e < 0 or shape.corners is None else _inward(shape.corners, e)
+            cands.append(Candidate(ground=q, inward=inward, edge=e, anchored=True))
+    elif shape.corners is None:
+        assert shape.radius is not None  # a circular shape has its radius
+        for q in circle_candidates(shape.center, shape.radius, np.zeros(2), cfg):
+            cands.append(Candidate(ground=q, inward=shape.center - q, edge=-1, anchored=False))
+    else:
+        corners = shape.corners
+        for e in range(4):
+            for q in edge_candidates(corners[e], corners[(e + 1) % 4], cfg):
+                cands.append(Candidate(ground=q, inward=_inward(corners, e), edge=e, anchored=False))
+    return cands
+
+
+def clearance_scene(view: GroundView, surfaces: list[tuple[FloatArray, float]], cfg: DockingConfig,
+                    ) -> ClearanceScene:
+    """Step 6a: the points the ADA boxes are tested against and what hides a box from the camera."""
+    # observed angular range of the cloud (for the out-of-view test), from every 16th point: a
+    # percentile of the field of view needs no more
+    g_s, h_s = view.ground[::16], view.height[::16]
+    az = np.arctan2(g_s[:, 0], g_s[:, 1])
+    el = np.arctan2(cfg.camera_height - h_s, np.linalg.norm(g_s, axis=1))
+    az_range = (float(np.percentile(az, 0.5)), float(np.percentile(az, 99.5))) if len(az) else (0.0, 0.0)
+    el_range = (float(np.percentile(el, 0.5)), float(np.percentile(el, 99.5))) if len(el) else (0.0, 0.0)
+    ranges = (RangeImage(view.ground, view.height - cfg.camera_height, cfg.visibility_cell_deg)
+              if cfg.visibility == "range" else None)
+    band = np.flatnonzero((view.height >= cfg.floor_margin) & (view.height <= cfg.box_height))
+    return ClearanceScene(band=view.ground[band], ranges=ranges, surfaces=tuple(surfaces), az_range=az_range,
+                          el_range=el_range)
+
+
+def evaluate_candidate(cand: Candidate, scene: ClearanceScene, view: GroundView, structure_id: int, shape: str,
+                       cfg: DockingConfig) -> DockingLocation:
+    """Steps 6b–7: slide the ADA box under the boundary at `cand`, count the points in it, judge visibility.
+
+    Safe when fewer than `max_box_points` points fall inside; a safe box whose sample points are at least
+    `unobserved_fraction` hidden from the camera is flagged unobserved (counted free, as in the source).
+    The pose faces the surface.
+    """
+    q = cand.ground
+    inward = cand.inward / np.linalg.norm(cand.inward)
+    foot = box_footprint(q, inward, cfg)
+    lo, hi = foot.min(axis=0), foot.max(axis=0)
+    band_g = scene.band
+    near = np.flatnonzero((band_g[:, 0] >= lo[0]) & (band_g[:, 0] <= hi[0])
+                          & (band_g[:, 1] >= lo[1]) & (band_g[:, 1] <= hi[1]))
+    count = int(points_in_convex_polygon(band_g[near], foot).sum()) if len(near) else 0
+    safe = count < cfg.max_box_points
+    samples, sample_h = _box_samples(foot, cfg)
+    if scene.ranges is not None:
+        hidden = scene.ranges.hidden(samples, sample_h - cfg.camera_height, cfg.visibility_margin)
+    else:
+        hidden = _visibility(samples, sample_h, list(scene.surfaces), cfg, scene.az_range, scene.el_range)
+    unobserved = bool(safe and hidden.mean() >= cfg.unobserved_fraction)
+    if not safe:
+        status, reason = "blocked", f"{count} points inside the ADA box (limit {cfg.max_box_points})"
+    elif unobserved:
+        status = "unobserved"
+        reason = f"{hidden.mean():.0%} of the ADA box hidden from the camera; counted free"
+    else:
+        status, reason = "safe", f"{count} points inside the ADA box (limit {cfg.max_box_points})"
+    basis = view.basis
+    pos3 = q[0] * basis[0] + q[1] * basis[1] - cfg.camera_height * basis[2]
+    return DockingLocation(
+        position=pos3, ground=q.copy(), yaw=float(np.arctan2(inward[0], inward[1])), structure_id=structure_id,
+        shape=shape, edge=cand.edge, anchored=cand.anchored, points_in_box=count, safe=safe,
+        unobserved=unobserved, status=status, reason=reason,
+    )
+
+
+def _visibility(samples: FloatArray, sample_h: FloatArray, structures_geo: list[tuple[FloatArray, float]],
+                cfg: DockingConfig, az_range: tuple[float, float], el_range: tuple[float, float]) -> BoolArray:
     """Which box sample points (ground coords + height) are hidden: behind a surface or outside the view."""
     hidden = np.zeros(len(samples), dtype=bool)
     cam_h = cfg.camera_height
@@ -398,16 +671,16 @@ class RangeImage:
     elevation above the horizontal. Cells of `cell_deg`; a cell without a return holds +inf.
     """
 
-    def __init__(self, ground: np.ndarray, rel_height: np.ndarray, cell_deg: float) -> None:
-        self.cell = np.radians(cell_deg)
+    def __init__(self, ground: FloatArray, rel_height: FloatArray, cell_deg: float) -> None:
+        self.cell = float(np.radians(cell_deg))
         self.n_az = int(np.ceil(2 * np.pi / self.cell))
         self.n_el = int(np.ceil(np.pi / self.cell)) + 1
-        self.grid = np.full((self.n_az, self.n_el), np.inf)
+        self.grid: FloatArray = np.full((self.n_az, self.n_el), np.inf)
         if len(ground):
             ia, ie, r = self._cells(ground, rel_height)
             np.minimum.at(self.grid, (ia, ie), r)
 
-    def _cells(self, ground: np.ndarray, rel_height: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _cells(self, ground: FloatArray, rel_height: FloatArray) -> tuple[IntArray, IntArray, FloatArray]:
         horiz = np.hypot(ground[:, 0], ground[:, 1])
         az = np.arctan2(ground[:, 0], ground[:, 1])
         el = np.arctan2(rel_height, horiz)
@@ -415,158 +688,49 @@ class RangeImage:
         ie = np.clip(((el + np.pi / 2) / self.cell).astype(np.int64), 0, self.n_el - 1)
         return ia, ie, np.hypot(horiz, rel_height)
 
-    def hidden(self, ground: np.ndarray, rel_height: np.ndarray, margin: float) -> np.ndarray:
+    def hidden(self, ground: FloatArray, rel_height: FloatArray, margin: float) -> BoolArray:
         """Whether each point is unseen: no return along its ray, or a return nearer than it by > margin."""
         ia, ie, r = self._cells(ground, rel_height)
         nearest = self.grid[ia, ie]
         return ~np.isfinite(nearest) | (nearest < r - margin)
 
 
-def detect_docking(xyz: np.ndarray, cfg: DockingConfig | None = None) -> DockingResult:
-    """Docking locations in one cloud (module docstring; dissertation §5.2).
+def detect_docking(xyz: FloatArray, cfg: DockingConfig | None = None) -> DockingResult:
+    """Docking locations in one cloud (module docstring; dissertation §5.2): the steps above, composed.
 
     Args:
         xyz: (N, 3) finite points in a camera frame whose up axis is `cfg.up_axis`.
         cfg: parameters.
 
     Returns:
-        Structures and evaluated locations (empty when no surface qualifies).
+        Structures and evaluated locations (empty when no surface qualifies; `DockingResult.why` says why).
     """
     cfg = cfg or DockingConfig()
-    xyz = np.asarray(xyz, dtype=np.float64)
-    up = np.asarray(cfg.up_axis, dtype=np.float64)
-    up = up / np.linalg.norm(up)
-    basis = plane_basis(up, forward=np.array([0.0, 0.0, 1.0]))
-    ground = project(xyz, basis[:2])
-    height = cfg.camera_height + dot3(xyz, basis[2])
+    view = ground_view(xyz, cfg)
     seeds = np.random.SeedSequence(cfg.seed).spawn(2)
-
-    # 1-2. horizontal surfaces above τ (RANSAC only on points near or above τ whose local normal is
-    # close to up: faster, and slices of vertical surfaces no longer pose as planes)
-    high_all = np.flatnonzero(height >= cfg.min_height - 2 * cfg.plane_threshold)
-    high = high_all
-    if len(high):
-        centres, inverse = voxel_downsample(xyz[high], cfg.normal_voxel)
-        normals, _ = estimate_normals(centres, cfg.normal_radius, min_neighbours=4, max_neighbours=16)
-        flat = np.abs(normals @ up) >= np.cos(np.radians(cfg.normal_max_angle_deg))
-        high = high[flat[inverse]]
-    planes = horizontal_planes(
-        xyz[high], up=up, camera_height=cfg.camera_height, threshold=cfg.plane_threshold,
-        min_points=cfg.min_points, max_angle_deg=cfg.plane_max_tilt_deg, min_height=cfg.min_height,
-        max_planes=cfg.max_planes, seed=int(seeds[0].generate_state(1)[0]),
-    )
-    regions: list[tuple[np.ndarray, float]] = []
-    for pl in planes:
-        idx = high[pl.inliers]
-        # give back the surface's rim (its voxels mix in the vertical edge face, so their normals
-        # tilt): slab points of the unscreened cloud within one voxel of a screened inlier
-        slab = high_all[np.abs(dot3(xyz[high_all], pl.coefficients[:3]) + pl.coefficients[3]) <= cfg.plane_threshold]
-        if len(slab) and len(idx):
-            d, _ = cKDTree(ground[idx]).query(ground[slab], distance_upper_bound=cfg.normal_voxel)
-            idx = np.union1d(idx, slab[np.isfinite(d)])
-        h_med = float(np.median(height[idx]))
-        parts = euclidean_clusters(xyz[idx], cfg.region_tolerance, min_size=max(cfg.min_points // 10, 3))
-        for g in _merge_parts([idx[g] for g in parts], ground, cfg):
-            if len(g) < cfg.min_points:
-                continue
-            try:
-                width = min_area_rectangle(ground[g]).size[1]
-            except ValueError:
-                continue
-            if width >= cfg.min_surface_width:
-                regions.append((g, h_med))
-
-    # observed angular range of the cloud (for the out-of-view test)
-    # (from every 16th point: a percentile of the field of view needs no more)
-    g_s, h_s = ground[::16], height[::16]
-    az = np.arctan2(g_s[:, 0], g_s[:, 1])
-    el = np.arctan2(cfg.camera_height - h_s, np.linalg.norm(g_s, axis=1))
-    az_range = (float(np.percentile(az, 0.5)), float(np.percentile(az, 99.5))) if len(az) else (0.0, 0.0)
-    el_range = (float(np.percentile(el, 0.5)), float(np.percentile(el, 99.5))) if len(el) else (0.0, 0.0)
-    ranges = (RangeImage(ground, height - cfg.camera_height, cfg.visibility_cell_deg)
-              if cfg.visibility == "range" else None)
-
-    band = np.flatnonzero((height >= cfg.floor_margin) & (height <= cfg.box_height))
-    band_g = ground[band]
+    high_all, high = upward_points(view, cfg)
+    planes = surface_planes(view, high, cfg, seed=int(seeds[0].generate_state(1)[0]))
+    regions = surface_regions(view, high_all, high, planes, cfg)
+    child = seeds[1].spawn(max(len(regions), 1))
+    shapes = [classify_surface(view.ground[r.indices], cfg, child[k]) for k, r in enumerate(regions)]
+    scene = clearance_scene(view, [(s.hull, r.height) for r, s in zip(regions, shapes, strict=True)], cfg)
     structures: list[Structure] = []
     locations: list[DockingLocation] = []
-    child = seeds[1].spawn(max(len(regions), 1))
-    geo: list[tuple[np.ndarray, float]] = []
-    shapes = []
-    for k, (idx, h) in enumerate(regions):
-        info = _classify(ground[idx], cfg, child[k])
-        shapes.append(info)
-        geo.append((info["hull"], h))
-
-    for k, ((idx, h), info) in enumerate(zip(regions, shapes, strict=True)):
-        hull = info["hull"]
-        # 5. objects on the surface (restaurant settings)
-        rel = height - h
-        on = np.flatnonzero((rel >= cfg.object_min_height) & (rel <= cfg.object_max_height))
-        anchors: list[np.ndarray] = []
-        if len(on) and cfg.anchoring != "edges":
-            on = on[points_in_convex_polygon(ground[on], hull, margin=-0.02)]
-            for g in euclidean_clusters(xyz[on], cfg.object_tolerance, min_size=cfg.object_min_points):
-                cell = cfg.hough_cell
-                c = hough_circle(_boundary_cells(ground[on[g]], cell), cell=cell,
-                                 r_min=cfg.plate_min_radius, r_max=cfg.plate_max_radius)
-                # a plate (circle) anchors at its centre, anything else at its centroid
-                plate = c is not None and c.coverage >= cfg.plate_coverage
-                anchors.append(c.center if plate else ground[on[g]].mean(axis=0))
-        use_anchors = cfg.anchoring == "objects" or (cfg.anchoring == "auto" and anchors)
-        cands: list[tuple[np.ndarray, np.ndarray, int, bool]] = []
-        if use_anchors:
-            for a in anchors:  # largest clusters first; one place per edge_step of boundary
-                q, e = nearest_boundary_point(a, info["corners"], info["center"], info["radius"], cfg)
-                if any(np.linalg.norm(q - c[0]) < cfg.edge_step for c in cands):
-                    continue
-                cands.append((q, info["center"] - q if e < 0 else _inward(info["corners"], e), e, True))
-        elif info["shape"] == "circular":
-            for q in circle_candidates(info["center"], info["radius"], np.zeros(2), cfg):
-                cands.append((q, info["center"] - q, -1, False))
-        else:
-            corners = info["corners"]
-            for e in range(4):
-                for q in edge_candidates(corners[e], corners[(e + 1) % 4], cfg):
-                    cands.append((q, _inward(corners, e), e, False))
+    for k, (region, shape) in enumerate(zip(regions, shapes, strict=True)):
+        anchors = surface_objects(view, region, shape, cfg)
         structures.append(Structure(
-            id=k, shape=info["shape"], height=float(h), n_points=int(len(idx)), hull=hull,
-            corners=info["corners"], center=np.asarray(info["center"]), radius=info["radius"],
-            circle_support=float(info["support"]), n_objects=len(anchors),
+            id=k, shape=shape.shape, height=region.height, n_points=int(len(region.indices)), hull=shape.hull,
+            corners=shape.corners, center=np.asarray(shape.center), radius=shape.radius,
+            circle_support=float(shape.support), n_objects=len(anchors),
         ))
-        for q, inward, e, anchored in cands:
-            inward = inward / np.linalg.norm(inward)
-            foot = box_footprint(q, inward, cfg)
-            lo, hi = foot.min(axis=0), foot.max(axis=0)
-            near = np.flatnonzero((band_g[:, 0] >= lo[0]) & (band_g[:, 0] <= hi[0])
-                                  & (band_g[:, 1] >= lo[1]) & (band_g[:, 1] <= hi[1]))
-            count = int(points_in_convex_polygon(band_g[near], foot).sum()) if len(near) else 0
-            safe = count < cfg.max_box_points
-            samples, sample_h = _box_samples(foot, cfg)
-            if ranges is not None:
-                hidden = ranges.hidden(samples, sample_h - cfg.camera_height, cfg.visibility_margin)
-            else:
-                hidden = _visibility(samples, sample_h, geo, cfg, az_range, el_range)
-            unobserved = bool(safe and hidden.mean() >= cfg.unobserved_fraction)
-            if not safe:
-                status, reason = "blocked", f"{count} points inside the ADA box (limit {cfg.max_box_points})"
-            elif unobserved:
-                status = "unobserved"
-                reason = f"{hidden.mean():.0%} of the ADA box hidden from the camera; counted free"
-            else:
-                status, reason = "safe", f"{count} points inside the ADA box (limit {cfg.max_box_points})"
-            pos3 = q[0] * basis[0] + q[1] * basis[1] - cfg.camera_height * basis[2]
-            locations.append(DockingLocation(
-                position=pos3, ground=q.copy(), yaw=float(np.arctan2(inward[0], inward[1])), structure_id=k,
-                shape=info["shape"], edge=e, anchored=anchored, points_in_box=count, safe=safe,
-                unobserved=unobserved, status=status, reason=reason,
-            ))
-    why = "" if locations else _why_nothing(height, high_all, high, planes, regions, structures, cfg)
-    return DockingResult(structures=structures, locations=locations, n_points=int(len(xyz)), why=why)
+        locations += [evaluate_candidate(c, scene, view, k, shape.shape, cfg)
+                      for c in surface_candidates(shape, anchors, cfg)]
+    why = "" if locations else _why_nothing(view.height, high_all, high, planes, regions, structures, cfg)
+    return DockingResult(structures=structures, locations=locations, n_points=int(len(view.xyz)), why=why)
 
 
-def _why_nothing(height: np.ndarray, high_all: np.ndarray, high: np.ndarray, planes: list, regions: list,
-                 structures: list, cfg: DockingConfig) -> str:
+def _why_nothing(height: FloatArray, high_all: IntArray, high: IntArray, planes: list[HorizontalPlane],
+                 regions: list[SurfaceRegion], structures: list[Structure], cfg: DockingConfig) -> str:
     """Which step of `detect_docking` found nothing, with its numbers."""
     pose = f"camera {cfg.camera_height:.2f} m up, up axis {_fmt_vec(cfg.up_axis)}"
     if not len(height):
@@ -605,9 +769,9 @@ class GroundEstimate:
 
     kind: str
     camera_height: float
-    up_axis: np.ndarray
+    up_axis: FloatArray
     tilt_deg: float
-    planes: list[dict]
+    planes: list[dict[str, float]]
     reason: str
 
 
@@ -617,7 +781,7 @@ MIN_SEPARATION = 0.3
 """Two parallel planes this far apart (m) with the camera above both are a floor and a surface on it."""
 
 
-def estimate_ground(xyz: np.ndarray, cfg: DockingConfig | None = None) -> GroundEstimate:
+def estimate_ground(xyz: FloatArray, cfg: DockingConfig | None = None) -> GroundEstimate:
     """Estimate the camera's height above the floor and its up axis from the planes in the cloud.
 
     1. Up to six large planes by sequential RANSAC on a `ground_voxel` grid (≥ `ground_min_points`
@@ -638,8 +802,6 @@ def estimate_ground(xyz: np.ndarray, cfg: DockingConfig | None = None) -> Ground
     Returns:
         The `GroundEstimate`.
     """
-    from sa_cli.algorithms.perception.segment import _lsq_plane, ransac_plane
-
     cfg = cfg or DockingConfig()
     pts = np.asarray(xyz, dtype=np.float64)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
@@ -650,7 +812,7 @@ def estimate_ground(xyz: np.ndarray, cfg: DockingConfig | None = None) -> Ground
         return GroundEstimate("none", float("nan"), nan3, float("nan"), [], "the cloud has fewer than 3 points")
     vox, _ = voxel_downsample(pts, cfg.ground_voxel)
     threshold = max(cfg.plane_threshold, cfg.ground_voxel)
-    found: list[tuple[np.ndarray, float, int]] = []  # (normal toward the camera, distance, voxels)
+    found: list[tuple[FloatArray, float, int]] = []  # (normal toward the camera, distance, voxels)
     rest = vox
     for ss in np.random.SeedSequence([cfg.seed, 5]).spawn(6):
         if len(rest) < cfg.ground_min_points:
@@ -699,9 +861,10 @@ def estimate_ground(xyz: np.ndarray, cfg: DockingConfig | None = None) -> Ground
         near = np.abs(pts @ low_n + low_d) <= threshold
         if np.count_nonzero(near) < 3:
             break
-        refit = _lsq_plane(pts[near])
+        refit = lsq_plane(pts[near])
         sign = 1.0 if refit[3] >= 0 else -1.0
-        low_n, low_d = sign * refit[:3] / np.linalg.norm(refit[:3]), sign * float(refit[3]) / np.linalg.norm(refit[:3])
+        norm = np.linalg.norm(refit[:3])
+        low_n, low_d = sign * refit[:3] / norm, float(sign * float(refit[3]) / norm)
     found[fam[0]] = (low_n, low_d, found[fam[0]][2])
     planes = [{"below_camera_m": round(found[i][1], 4), "voxels": found[i][2]} for i in fam]
     up = low_n
@@ -726,14 +889,12 @@ def estimate_ground(xyz: np.ndarray, cfg: DockingConfig | None = None) -> Ground
                           f"floor {low_d:.2f} m below the camera (the lowest horizontal plane, nothing below it)")
 
 
-def _merge_parts(parts: list[np.ndarray], ground: np.ndarray, cfg: DockingConfig) -> list[np.ndarray]:
+def _merge_parts(parts: list[IntArray], ground: FloatArray, cfg: DockingConfig) -> list[IntArray]:
     """Re-join pieces of one surface cut apart by the occlusion shadows of objects standing on it.
 
     Two pieces of the same plane merge when their hulls fill at least `region_merge_fill` of the
     minimum-area rectangle around both (two halves of a table do; two tables a metre apart do not).
     """
-    from sa_cli.algorithms.perception.segment import polygon_area
-
     items = [(p, convex_hull_2d(ground[p])) for p in parts]
     merged = True
     while merged and len(items) > 1:
@@ -756,7 +917,7 @@ def _merge_parts(parts: list[np.ndarray], ground: np.ndarray, cfg: DockingConfig
     return sorted((p for p, _ in items), key=len, reverse=True)
 
 
-def _inward(corners: np.ndarray, e: int) -> np.ndarray:
+def _inward(corners: FloatArray, e: int) -> FloatArray:
     """Inward normal of edge e of a counter-clockwise rectangle."""
     a, b = corners[e], corners[(e + 1) % 4]
     d = (b - a) / np.linalg.norm(b - a)
@@ -765,7 +926,7 @@ def _inward(corners: np.ndarray, e: int) -> np.ndarray:
     return n if (centre - a) @ n > 0 else -n
 
 
-def _box_samples(foot: np.ndarray, cfg: DockingConfig, k: int = 4) -> tuple[np.ndarray, np.ndarray]:
+def _box_samples(foot: FloatArray, cfg: DockingConfig, k: int = 4) -> tuple[FloatArray, FloatArray]:
     """A k × k × k grid of points inside the ADA box (ground coords, heights)."""
     s = (np.arange(k) + 0.5) / k
     a, b, d = foot[0], foot[1], foot[3]
@@ -798,16 +959,16 @@ class DockingMatch:
 
 
 def match_locations(
-    truth_ground: np.ndarray,
-    truth_yaw: np.ndarray,
-    truth_safe: np.ndarray,
-    det_ground: np.ndarray,
-    det_yaw: np.ndarray,
-    det_safe: np.ndarray,
+    truth_ground: FloatArray,
+    truth_yaw: FloatArray,
+    truth_safe: BoolArray,
+    det_ground: FloatArray,
+    det_yaw: FloatArray,
+    det_safe: BoolArray,
     *,
     tolerance: float = 0.2,
     yaw_tolerance_deg: float = 45.0,
-    det_unobserved: np.ndarray | None = None,
+    det_unobserved: BoolArray | None = None,
     exclude_unobserved: bool = True,
 ) -> list[DockingMatch]:
     """Match detected locations to true candidates and classify each (TP/FP/TN/FN).
@@ -865,7 +1026,7 @@ def match_locations(
         if j >= 0 and skip[j]:
             outcome = "excluded"
         out.append(DockingMatch(truth_safe=bool(ts[i]), predicted_safe=pred, outcome=outcome, distance=d))
-    for j in np.flatnonzero(~used_d & ds):
-        out.append(DockingMatch(truth_safe=None, predicted_safe=True, outcome="excluded" if skip[j] else "FP",
+    for extra in np.flatnonzero(~used_d & ds):
+        out.append(DockingMatch(truth_safe=None, predicted_safe=True, outcome="excluded" if skip[extra] else "FP",
                                 distance=float("nan")))
     return out

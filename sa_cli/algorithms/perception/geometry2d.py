@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from sa_cli.data import BoolArray, FloatArray, IntArray
+
 __all__ = [
     "Circle",
     "Rectangle",
@@ -25,7 +27,7 @@ __all__ = [
 
 
 
-def convex_hull_2d(points: np.ndarray) -> np.ndarray:
+def convex_hull_2d(points: FloatArray) -> FloatArray:
     """Convex hull vertices of 2-D points, counter-clockwise (scipy/Qhull).
 
     Returns:
@@ -38,16 +40,17 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
         hull = ConvexHull(points)
     except QhullError:
         return points[[np.argmin(points[:, 0]), np.argmax(points[:, 0])]]
-    return points[hull.vertices]
+    vertices: FloatArray = points[hull.vertices]
+    return vertices
 
 
-def polygon_area(vertices: np.ndarray) -> float:
+def polygon_area(vertices: FloatArray) -> float:
     """Area of a simple polygon (shoelace formula)."""
     x, y = vertices[:, 0], vertices[:, 1]
     return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
 
-def points_in_convex_polygon(points: np.ndarray, vertices: np.ndarray, margin: float = 0.0) -> np.ndarray:
+def points_in_convex_polygon(points: FloatArray, vertices: FloatArray, margin: float = 0.0) -> BoolArray:
     """Which 2-D points lie inside a counter-clockwise convex polygon (grown by `margin`).
 
     Returns:
@@ -79,13 +82,13 @@ class Rectangle:
         corners: (4, 2) corners counter-clockwise.
     """
 
-    center: np.ndarray
+    center: FloatArray
     size: tuple[float, float]
     angle: float
-    corners: np.ndarray
+    corners: FloatArray
 
 
-def min_area_rectangle(points: np.ndarray) -> Rectangle:
+def min_area_rectangle(points: FloatArray) -> Rectangle:
     """Minimum-area enclosing rectangle (rotating calipers over the convex hull's edge directions).
 
     Raises:
@@ -113,7 +116,7 @@ def min_area_rectangle(points: np.ndarray) -> Rectangle:
     return Rectangle(center=centre, size=(float(max(w, h)), float(min(w, h))), angle=theta, corners=corners)
 
 
-def sample_polygon(vertices: np.ndarray, step: float) -> np.ndarray:
+def sample_polygon(vertices: FloatArray, step: float) -> FloatArray:
     """Points every `step` along a closed polygon's boundary."""
     out = []
     nv = len(vertices)
@@ -138,15 +141,15 @@ class Circle:
         coverage: fraction of the circle's circumference cells that voted (Hough; NaN for RANSAC).
     """
 
-    center: np.ndarray
+    center: FloatArray
     radius: float
     support: float
-    inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    inliers: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     coverage: float = float("nan")
 
 
 def hough_circle(
-    points: np.ndarray,
+    points: FloatArray,
     *,
     cell: float,
     r_min: float,
@@ -216,7 +219,7 @@ def hough_circle(
     return Circle(center=centre, radius=r, support=support, coverage=coverage)
 
 
-def _circle_lsq(points: np.ndarray) -> tuple[np.ndarray, float]:
+def _circle_lsq(points: FloatArray) -> tuple[FloatArray, float]:
     """Algebraic (Kåsa) least-squares circle."""
     a = np.column_stack([points, np.ones(len(points))])
     b = (points**2).sum(axis=1)
@@ -227,7 +230,7 @@ def _circle_lsq(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def ransac_circle(
-    points: np.ndarray,
+    points: FloatArray,
     threshold: float,
     *,
     seed: int | np.random.SeedSequence = 0,

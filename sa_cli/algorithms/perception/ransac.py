@@ -11,8 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from sa_cli.algorithms.perception.cloud import dot3
+from sa_cli.data import FloatArray, IntArray
 
-__all__ = ["HorizontalPlane", "PlaneFit", "horizontal_planes", "ransac_plane"]
+__all__ = ["HorizontalPlane", "PlaneFit", "horizontal_planes", "lsq_plane", "ransac_plane"]
 
 
 
@@ -27,33 +28,36 @@ class PlaneFit:
         rms: root-mean-square point-to-plane distance of the inliers.
     """
 
-    coefficients: np.ndarray
-    inliers: np.ndarray
+    coefficients: FloatArray
+    inliers: IntArray
     iterations: int
     rms: float
 
     @property
-    def normal(self) -> np.ndarray:
+    def normal(self) -> FloatArray:
         """Unit normal (a, b, c)."""
         return self.coefficients[:3]
 
 
-def _lsq_plane(points: np.ndarray) -> np.ndarray:
-    """Total-least-squares plane (normal = smallest singular vector of the centred points)."""
+def lsq_plane(points: FloatArray) -> FloatArray:
+    """Total-least-squares plane (a, b, c, d): normal = smallest singular vector of the centred points."""
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
     n = vt[-1]
     return np.append(n, -n @ centre)
 
 
+_lsq_plane = lsq_plane  # the earlier private name
+
+
 def ransac_plane(
-    xyz: np.ndarray,
+    xyz: FloatArray,
     threshold: float,
     *,
     seed: int | np.random.SeedSequence = 0,
     max_iterations: int = 1000,
     probability: float = 0.999,
-    axis: np.ndarray | None = None,
+    axis: FloatArray | None = None,
     max_angle_deg: float = 90.0,
     score_sample: int = 40000,
     batch: int = 64,
@@ -123,7 +127,7 @@ def ransac_plane(
     for _ in range(refits):
         if len(inl) < 3:
             break
-        cand = _lsq_plane(xyz[inl])
+        cand = lsq_plane(xyz[inl])
         if ax is not None and abs(cand[:3] @ ax) < cos_min:
             break
         new = np.flatnonzero(np.abs(dot3(xyz, cand[:3]) + cand[3]) <= threshold)
@@ -147,15 +151,15 @@ class HorizontalPlane:
         height: height above the ground (m) = camera_height − d.
     """
 
-    coefficients: np.ndarray
-    inliers: np.ndarray
+    coefficients: FloatArray
+    inliers: IntArray
     height: float
 
 
 def horizontal_planes(
-    xyz: np.ndarray,
+    xyz: FloatArray,
     *,
-    up: np.ndarray,
+    up: FloatArray,
     camera_height: float,
     threshold: float,
     min_points: int,

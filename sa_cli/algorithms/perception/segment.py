@@ -31,10 +31,11 @@ from sa_cli.algorithms.perception.geometry2d import (
 from sa_cli.algorithms.perception.ransac import (
     HorizontalPlane,
     PlaneFit,
-    _lsq_plane,  # noqa: F401  (re-exported: the docking detector refits with it)
+    _lsq_plane,  # noqa: F401  (re-exported under its earlier private name)
     horizontal_planes,
     ransac_plane,
 )
+from sa_cli.data import FloatArray, IntArray
 from sa_cli.errors import ConfigError
 
 __all__ = [
@@ -63,13 +64,13 @@ __all__ = [
 
 
 def euclidean_clusters(
-    xyz: np.ndarray,
+    xyz: FloatArray,
     tolerance: float,
     *,
     min_size: int = 1,
     max_size: int | None = None,
     voxel: float | None = None,
-) -> list[np.ndarray]:
+) -> list[IntArray]:
     """Euclidean cluster extraction (PCL ``EuclideanClusterExtraction``), voxel grid first.
 
     Points are first reduced to voxel centroids (edge `voxel`, default tolerance / 2); centroids
@@ -189,9 +190,9 @@ class ObjectCluster:
         merge_reasons: which checks fired.
     """
 
-    indices: np.ndarray
-    centroid: np.ndarray
-    extent: np.ndarray
+    indices: IntArray
+    centroid: FloatArray
+    extent: FloatArray
     may_be_merged: bool = False
     merge_reasons: tuple[str, ...] = ()
 
@@ -208,14 +209,14 @@ class Segmentation:
         ransac_iterations: hypotheses drawn for the plane.
     """
 
-    plane: np.ndarray
-    table_indices: np.ndarray
+    plane: FloatArray
+    table_indices: IntArray
     clusters: list[ObjectCluster]
     warnings: list[str]
     ransac_iterations: int
 
 
-def _height_regions(pts2: np.ndarray, heights: np.ndarray, cell: float, step: float) -> list[tuple[int, float]]:
+def _height_regions(pts2: FloatArray, heights: FloatArray, cell: float, step: float) -> list[tuple[int, float]]:
     """Regions of a footprint's top-height map: 4-neighbour cells joined when their heights differ ≤ `step`.
 
     Returns:
@@ -244,7 +245,7 @@ def _height_regions(pts2: np.ndarray, heights: np.ndarray, cell: float, step: fl
     return sorted(out, key=lambda t: -t[0])
 
 
-def _merge_check(pts2: np.ndarray, pts3: np.ndarray, cfg: SegmentConfig, heights: np.ndarray | None = None
+def _merge_check(pts2: FloatArray, pts3: FloatArray, cfg: SegmentConfig, heights: FloatArray | None = None
                  ) -> tuple[str, ...]:
     """Reasons to believe one cluster is several touching objects."""
     reasons: list[str] = []
@@ -256,9 +257,9 @@ def _merge_check(pts2: np.ndarray, pts3: np.ndarray, cfg: SegmentConfig, heights
             reasons.append(f"{len(big)} top surfaces at heights "
                            + ", ".join(f"{h * 100:.0f}" for _, h in big) + " cm")
     parts = euclidean_clusters(pts3, cfg.merge_split_tolerance, voxel=cfg.merge_split_tolerance / 2)
-    big = [p for p in parts if len(p) >= cfg.merge_min_part * len(pts3)]
-    if len(big) >= 2:
-        reasons.append(f"splits into {len(big)} parts at {cfg.merge_split_tolerance * 100:.1f} cm")
+    big_parts = [p for p in parts if len(p) >= cfg.merge_min_part * len(pts3)]
+    if len(big_parts) >= 2:
+        reasons.append(f"splits into {len(big_parts)} parts at {cfg.merge_split_tolerance * 100:.1f} cm")
     hull = convex_hull_2d(pts2)
     if len(hull) >= 3:
         hull_area = polygon_area(hull)
@@ -276,7 +277,7 @@ def _merge_check(pts2: np.ndarray, pts3: np.ndarray, cfg: SegmentConfig, heights
     return tuple(reasons)
 
 
-def segment_scene(xyz: np.ndarray, cfg: SegmentConfig | None = None) -> Segmentation:
+def segment_scene(xyz: FloatArray, cfg: SegmentConfig | None = None) -> Segmentation:
     """Table-top segmentation: supporting plane, objects above it, Euclidean clusters (DESIGN §5.3).
 
     The supporting plane is the RANSAC plane with the most inliers whose normal is within

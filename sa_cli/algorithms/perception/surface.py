@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from sa_cli.data import Float32Array, FloatArray, IntArray
+
 __all__ = [
     "Neighbourhoods",
     "VoxelGrid",
@@ -39,22 +41,22 @@ class Neighbourhoods:
     sorted k-d tree searches return them; ``sqr_dist`` holds the squared distances.
     """
 
-    ptr: np.ndarray
-    index: np.ndarray
-    sqr_dist: np.ndarray
+    ptr: IntArray
+    index: IntArray
+    sqr_dist: FloatArray
 
     @property
-    def counts(self) -> np.ndarray:
+    def counts(self) -> IntArray:
         """Number of neighbours of every query."""
         return np.diff(self.ptr)
 
     @property
-    def owner(self) -> np.ndarray:
+    def owner(self) -> IntArray:
         """Query index of every flattened neighbour entry."""
         return np.repeat(np.arange(len(self.ptr) - 1), self.counts)
 
 
-def _sort_csr(owner: np.ndarray, index: np.ndarray, sqr: np.ndarray, n_query: int) -> Neighbourhoods:
+def _sort_csr(owner: IntArray, index: IntArray, sqr: FloatArray, n_query: int) -> Neighbourhoods:
     order = np.lexsort((index, sqr, owner))
     counts = np.bincount(owner, minlength=n_query)
     ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -80,8 +82,8 @@ def max_neighbour_pairs() -> int:
 
 
 def _radius_pairs(
-    surface: np.ndarray, queries: np.ndarray, radius: float, tree: cKDTree | None, share: float = 1.0
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    surface: FloatArray, queries: FloatArray, radius: float, tree: cKDTree | None, share: float = 1.0
+) -> tuple[IntArray, IntArray, FloatArray]:
     """(query index, surface index, distance) of every pair closer than `radius` (C speed).
 
     Memory is bounded: when the pairs would exceed `max_neighbour_pairs` (e.g. thousands of duplicate
@@ -114,8 +116,8 @@ def _radius_pairs(
 
 
 def radius_neighbourhoods(
-    surface: np.ndarray,
-    queries: np.ndarray,
+    surface: FloatArray,
+    queries: FloatArray,
     radius: float,
     tree: cKDTree | None = None,
     sort: bool = True,
@@ -147,7 +149,7 @@ def radius_neighbourhoods(
 
 
 def knn_neighbourhoods(
-    surface: np.ndarray, queries: np.ndarray, k: int, tree: cKDTree | None = None
+    surface: FloatArray, queries: FloatArray, k: int, tree: cKDTree | None = None
 ) -> Neighbourhoods:
     """The `k` nearest surface points of each query, nearest first (PCL ``nearestKSearch``).
 
@@ -168,7 +170,7 @@ def knn_neighbourhoods(
     return _sort_csr(owner, index.ravel(), dist.ravel() ** 2, len(queries))
 
 
-def _grouped_covariance(points: np.ndarray, nbh: Neighbourhoods) -> tuple[np.ndarray, np.ndarray]:
+def _grouped_covariance(points: FloatArray, nbh: Neighbourhoods) -> tuple[FloatArray, FloatArray]:
     """Mean and (biased, 1/n) covariance of every neighbourhood, as PCL's computeMeanAndCovarianceMatrix.
 
     Computed as sparse (query × point) products of first and second moments about the cloud centroid
@@ -194,7 +196,7 @@ def _grouped_covariance(points: np.ndarray, nbh: Neighbourhoods) -> tuple[np.nda
     return mean + shift, cov
 
 
-def pcl_corresponding_eigenvector(mat: np.ndarray, eigenvalue: np.ndarray) -> np.ndarray:
+def pcl_corresponding_eigenvector(mat: FloatArray, eigenvalue: FloatArray) -> FloatArray:
     """Eigenvectors the way PCL's ``computeCorrespondingEigenVector`` picks them (sign included).
 
     The matrix is scaled by its largest absolute entry, the eigenvalue subtracted from the diagonal, and
@@ -222,18 +224,19 @@ def pcl_corresponding_eigenvector(mat: np.ndarray, eigenvalue: np.ndarray) -> np
     vec = np.where(pick1[:, None], v1, np.where(pick2[:, None], v2, v3))
     length = np.where(pick1, l1, np.where(pick2, l2, l3))
     with np.errstate(invalid="ignore", divide="ignore"):
-        return vec / np.sqrt(length)[:, None]
+        unit: FloatArray = vec / np.sqrt(length)[:, None]
+    return unit
 
 
 def estimate_normals(
-    points: np.ndarray,
+    points: FloatArray,
     *,
     radius: float | None = None,
     k: int | None = None,
     viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    queries: np.ndarray | None = None,
+    queries: FloatArray | None = None,
     tree: cKDTree | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray]:
     """Normals and surface variation by PCA of each neighbourhood (``pcl::NormalEstimation``).
 
     Args:
@@ -255,13 +258,13 @@ def estimate_normals(
     points = np.asarray(points, dtype=np.float64)
     queries = points if queries is None else np.asarray(queries, dtype=np.float64)
     tree = cKDTree(points) if tree is None else tree
-    nbh = (
-        radius_neighbourhoods(points, queries, float(radius), tree, sort=False)
-        if radius is not None
-        else knn_neighbourhoods(points, queries, int(k), tree)  # type: ignore[arg-type]
-    )
+    if radius is not None:
+        nbh = radius_neighbourhoods(points, queries, float(radius), tree, sort=False)
+    else:
+        assert k is not None  # exactly one of them was given
+        nbh = knn_neighbourhoods(points, queries, int(k), tree)
     _, cov = _grouped_covariance(points, nbh)
-    evals = np.linalg.eigvalsh(cov)
+    evals = np.asarray(np.linalg.eigvalsh(cov), dtype=np.float64)
     normals = pcl_corresponding_eigenvector(cov, evals[:, 0])
     trace = evals.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -277,8 +280,8 @@ def estimate_normals(
 
 
 def surface_variation(
-    points: np.ndarray, radius: float, tree: cKDTree | None = None
-) -> np.ndarray:
+    points: FloatArray, radius: float, tree: cKDTree | None = None
+) -> FloatArray:
     """Per-point surface variation σ = λ₀/(λ₀+λ₁+λ₂) of the radius neighbourhood (Pauly et al.).
 
     Args:
@@ -294,7 +297,7 @@ def surface_variation(
 
 
 def surface_variation_delta(
-    sigma: np.ndarray, delta: float = 0.01, edge_quantile: float = 0.75
+    sigma: FloatArray, delta: float = 0.01, edge_quantile: float = 0.75
 ) -> float:
     """The primitive measure Δ of dissertation §5.3 (Table 5.4) from per-point surface variation.
 
@@ -321,7 +324,7 @@ def surface_variation_delta(
     return float(np.mean(kept < delta))
 
 
-def all_neighbour_offsets() -> np.ndarray:
+def all_neighbour_offsets() -> IntArray:
     """The 26 relative cell offsets of PCL's ``getAllNeighborCellIndices`` (the cell itself excluded)."""
     half = [(i, j, -1) for i in (-1, 0, 1) for j in (-1, 0, 1)]
     half += [(i, -1, 0) for i in (-1, 0, 1)]
@@ -341,7 +344,7 @@ class VoxelGrid:
         leaf: cell edge length in metres.
     """
 
-    def __init__(self, points: np.ndarray, leaf: float) -> None:
+    def __init__(self, points: FloatArray, leaf: float) -> None:
         if not leaf > 0:
             raise ValueError("leaf size must be positive")
         pts32 = np.asarray(points, dtype=np.float32)
@@ -361,12 +364,13 @@ class VoxelGrid:
         self.cell_linear = cells
         self.cell_counts = counts
 
-    def cell_of(self, points: np.ndarray) -> np.ndarray:
+    def cell_of(self, points: FloatArray | Float32Array) -> IntArray:
         """Integer cell coordinates (M, 3) of points (float32 arithmetic, as PCL)."""
         pts32 = np.asarray(points, dtype=np.float32)
-        return np.floor(pts32 * self.inverse_leaf).astype(np.int64)
+        cells: IntArray = np.floor(pts32 * self.inverse_leaf).astype(np.int64)
+        return cells
 
-    def neighbour_centroid_indices(self, reference: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    def neighbour_centroid_indices(self, reference: FloatArray | Float32Array, offsets: IntArray) -> IntArray:
         """PCL's ``getNeighborCentroidIndices`` for many reference points.
 
         Args:
@@ -401,7 +405,7 @@ class FlannKdTree:
         leaf_max_size: FLANN leaf size (PCL: 15).
     """
 
-    def __init__(self, points: np.ndarray, leaf_max_size: int = 15) -> None:
+    def __init__(self, points: FloatArray, leaf_max_size: int = 15) -> None:
         self.data = np.asarray(points, dtype=np.float32)
         self.leaf_max_size = int(leaf_max_size)
         n = len(self.data)
@@ -444,7 +448,7 @@ class FlannKdTree:
         self.divhigh.append(np.float32(0))
         return len(self.divfeat) - 1
 
-    def _divide(self, left: int, right: int, bbox: list[np.ndarray], path: list[tuple[int, int]]) -> int:
+    def _divide(self, left: int, right: int, bbox: list[Float32Array], path: list[tuple[int, int]]) -> int:
         node = self._new_node()
         if right - left <= self.leaf_max_size:
             self.left[node], self.right[node] = left, right
@@ -467,7 +471,7 @@ class FlannKdTree:
         bbox[1][:] = np.maximum(left_bbox[1], right_bbox[1])
         return node
 
-    def _middle_split(self, left: int, count: int, bbox: list[np.ndarray]) -> tuple[int, int, np.float32]:
+    def _middle_split(self, left: int, count: int, bbox: list[Float32Array]) -> tuple[int, int, np.float32]:
         # FLANN 1.9 ``middleSplit``: largest span of the approximate box, then the exact data span on that
         # dimension, then any other dimension whose exact span is larger; cut at the middle of the data.
         span = (bbox[1] - bbox[0]).astype(np.float32)
@@ -528,7 +532,7 @@ class FlannKdTree:
             rgt -= 1
         return lim1, lft
 
-    def radius_search(self, query: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    def radius_search(self, query: FloatArray | Float32Array, radius: float) -> tuple[IntArray, Float32Array]:
         """All points with squared distance < radius² (float32), in FLANN's unsorted order.
 
         Returns:
@@ -536,8 +540,8 @@ class FlannKdTree:
         """
         q = np.asarray(query, dtype=np.float32)
         r2 = np.float32(radius * radius)
-        found_idx: list[np.ndarray] = []
-        found_d: list[np.ndarray] = []
+        found_idx: list[IntArray] = []
+        found_d: list[Float32Array] = []
         dists = np.zeros(3, dtype=np.float32)
         mindist = np.float32(0)
         for i in range(3):
@@ -553,8 +557,8 @@ class FlannKdTree:
         return np.concatenate(found_idx), np.concatenate(found_d)
 
     def _search(
-        self, node: int, q: np.ndarray, r2: np.float32, mindist: np.float32, dists: np.ndarray,
-        out_idx: list[np.ndarray], out_d: list[np.ndarray],
+        self, node: int, q: Float32Array, r2: np.float32, mindist: np.float32, dists: Float32Array,
+        out_idx: list[IntArray], out_d: list[Float32Array],
     ) -> None:
         if self.child1[node] < 0:
             lo, hi = self.left[node], self.right[node]
@@ -583,7 +587,7 @@ class FlannKdTree:
             self._search(other, q, r2, mindist, dists, out_idx, out_d)
         dists[f] = dst
 
-    def first_neighbourhoods(self, queries: np.ndarray, radius: float) -> tuple[Neighbourhoods, np.ndarray]:
+    def first_neighbourhoods(self, queries: FloatArray, radius: float) -> tuple[Neighbourhoods, Float32Array]:
         """Radius neighbourhoods whose *first* entry is the first neighbour FLANN would return.
 
         The rest of each list is in arbitrary order (statistics over it do not depend on order). The
@@ -620,14 +624,14 @@ class FlannKdTree:
         ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         return Neighbourhoods(ptr=ptr, index=index, sqr_dist=sqr.astype(np.float64)), sqr
 
-    def radius_neighbourhoods(self, queries: np.ndarray, radius: float) -> tuple[Neighbourhoods, np.ndarray]:
+    def radius_neighbourhoods(self, queries: FloatArray, radius: float) -> tuple[Neighbourhoods, Float32Array]:
         """Unsorted (FLANN-order) radius neighbourhoods of many queries.
 
         Returns:
             (neighbour lists in FLANN order, float32 squared distances per entry).
         """
-        idx_parts: list[np.ndarray] = []
-        d_parts: list[np.ndarray] = []
+        idx_parts: list[IntArray] = []
+        d_parts: list[Float32Array] = []
         counts = np.zeros(len(queries), dtype=np.int64)
         for qi, q in enumerate(np.asarray(queries, dtype=np.float32)):
             idx, d = self.radius_search(q, radius)
