@@ -5,12 +5,12 @@ Parse, call `sa_cli.pipelines.perceive`, print. No math here.
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from sa_cli.commands import perceive_grasps
 from sa_cli.commands._common import (
     ConfigOpt,
     ExecutorOpt,
@@ -69,6 +69,9 @@ def segment(
     set_: SetOpt = None,
     force: ForceOpt = False,
     strict: StrictOpt = False,
+    workers: WorkersOpt = 1,
+    executor_kind: ExecutorOpt = "process",
+    scheduler: SchedulerOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -76,12 +79,19 @@ def segment(
     """Dominant supporting plane and object clusters of table-top clouds (indices in file order).
 
     Example:  sa perceive segment objects/objects_0000.npz --json
+
+    Many clouds run on --workers processes or --executor dask (docs/parallel.md); the records are the
+    same, in the order of the clouds.
+
+    Example:  sa perceive segment objects/*.npz --out segments.json --workers 2
     """
     from sa_cli.algorithms.perception.segment import SegmentConfig
     from sa_cli.config import build_config
+    from sa_cli.parallel import resolve
     from sa_cli.pipelines.perceive import segment_clouds, write_results
 
     set_verbosity(quiet, verbose)
+    ex = resolve(workers, executor_option(executor_kind, workers, scheduler))
     cfg = build_config(SegmentConfig, section="segment", path=config, overrides=set_)
     if out is not None:
         from sa_cli.outputs import check_writable
@@ -90,7 +100,7 @@ def segment(
     bar, advance = progress_callback("Segmenting", len(clouds))
     with bar:
         records, failures = segment_clouds(clouds, cfg, units=units, topic=topic, index=index, time=time,
-                                           on_progress=advance)
+                                           on_progress=advance, ex=ex)
     _require_some(records, failures)
     _warn_records(records)
     if out is not None:
@@ -330,15 +340,8 @@ def _print_table(df: object, title: str) -> None:
     console.print(table)  # piped / captured: not squeezed into 80 columns (configure_consoles)
 
 
-# ---- E2's commands (grasps, descriptors, score-grasps) when present
-try:
-    perceive_grasps = importlib.import_module("sa_cli.commands.perceive_grasps")
-except ModuleNotFoundError as _exc:  # pragma: no cover - depends on the other helper's module
-    if _exc.name != "sa_cli.commands.perceive_grasps":
-        raise
-    perceive_grasps = None  # type: ignore[assignment]
-
-if perceive_grasps is not None:
-    app.command("grasps")(perceive_grasps.grasps)
-    app.command("descriptors")(perceive_grasps.descriptors)
-    app.command("score-grasps")(perceive_grasps.score_grasps)
+# grasps, descriptors and the grasp scores (sa_cli/commands/perceive_grasps.py)
+app.command("grasps")(perceive_grasps.grasps)
+app.command("descriptors")(perceive_grasps.descriptors)
+app.command("score-grasps")(perceive_grasps.score_grasps)
+app.command("score-trials")(perceive_grasps.score_trials)

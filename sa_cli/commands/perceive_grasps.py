@@ -31,7 +31,7 @@ from sa_cli.errors import CheckFailed, ConfigError, SaError
 if TYPE_CHECKING:
     from sa_cli.algorithms.perception.grasping import GraspDetectionConfig
 
-__all__ = ["grasps", "descriptors", "score_grasps"]
+__all__ = ["grasps", "descriptors", "score_grasps", "score_trials"]
 
 
 def _config(config: Path | None, overrides: list[str] | None, classifier: str | None) -> GraspDetectionConfig:
@@ -173,10 +173,10 @@ def score_grasps(
     train_seed: Annotated[int, typer.Option("--train-seed", help="Seed of the training scenes.")] = 1001,
     save_model: Annotated[Path | None, typer.Option("--save-model", help="Write the trained MLP (JSON).")] = None,
     trials: Annotated[
-        list[Path] | None, typer.Option("--trials", help="Recordings whose final EE pose is the human's grasp.")
+        list[Path] | None, typer.Option("--trials", hidden=True, help="Deprecated: sa perceive score-trials.")
     ] = None,
     grasps_file: Annotated[
-        Path | None, typer.Option("--grasps", help="`sa perceive grasps` JSON (base frame) for --trials.")
+        Path | None, typer.Option("--grasps", hidden=True, help="Deprecated: sa perceive score-trials --grasps.")
     ] = None,
     min_accuracy: Annotated[
         float | None, typer.Option("--min-accuracy", help="Exit 1 if the classifier's accuracy is lower.")
@@ -193,47 +193,28 @@ def score_grasps(
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
 ) -> None:
-    """Score primitives (confusion, accuracy: Tables 5.4/5.6), Table 5.5 grasp sets, and similarity to human grasps.
+    """Score primitives (confusion, accuracy: Tables 5.4/5.6) and Table 5.5 grasp sets on generated object scenes.
 
-    On generated object scenes both the MLP and the Δ model are scored on the same clusters. With --trials
-    and --grasps, each trial's final end-effector pose is compared with the nearest detected grasp
-    (δR, δP, δY in degrees, δT in cm; mean ± SE, Table 5.7).
+    On generated object scenes both the MLP and the Δ model are scored on the same clusters. (Similarity
+    to recorded human grasps, formerly --trials/--grasps here, is `sa perceive score-trials`.)
 
     Example: sa perceive score-grasps --n 100 --seed 7 --min-accuracy 0.9 --min-grasp-set 1
     """
-    import json
-
     from sa_cli.outputs import check_writable, write_json, write_table
     from sa_cli.pipelines import perceive_grasps as pg
 
     set_verbosity(quiet, verbose)
+    if trials:
+        warn("score-grasps --trials is deprecated: use `sa perceive score-trials LOG... --grasps grasps.json`")
+        if grasps_file is None:
+            raise ConfigError("--trials needs --grasps (a `sa perceive grasps` JSON in the base frame)")
+        _score_trials(trials, grasps_file, out, json_, force)
+        return
     for path in (out, save_model):
         if path is not None:
             check_writable(path, force)
     cfg = _config(config, set_, classifier)
     result: dict[str, object] = {}
-    if trials:
-        if grasps_file is None:
-            raise ConfigError("--trials needs --grasps (a `sa perceive grasps` JSON in the base frame)")
-        from sa_cli.replay import load_trials
-
-        loaded = [t for path in trials for t in load_trials(path)]
-        try:
-            doc = json.loads(Path(grasps_file).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ConfigError(f"cannot read grasps: {exc}", grasps_file) from None
-        docs = doc.get("clouds", [doc])
-        table, summary = pg.human_similarity(loaded, docs)
-        result["human_similarity"] = summary
-        if not json_:
-            m, s = summary["mean"], summary["se"]
-            echo(f"grasp similarity to the human (n={summary['n']}): "
-                       + ", ".join(f"{k} {m[k]:.2f} ± {s[k]:.2f}" for k in m))
-        if out is not None:
-            write_table(table, out, force)
-        if json_:
-            print_json(result)
-        return
     mlp = None
     if train_n > 0:
         bar, advance = progress_callback("Training scenes", train_n)
@@ -279,3 +260,49 @@ def score_grasps(
     if min_accuracy is not None and res.accuracy[cfg.primitives.classifier] < min_accuracy:
         raise CheckFailed(f"{cfg.primitives.classifier} accuracy {res.accuracy[cfg.primitives.classifier]:.3f} "
                           f"< {min_accuracy}")
+
+
+def score_trials(
+    recordings: Annotated[list[Path], typer.Argument(help="Recordings whose final end-effector pose (base frame) "
+                                                          "is the human's grasp.")],
+    grasps_file: Annotated[Path, typer.Option("--grasps", help="`sa perceive grasps` JSON in the same base frame: "
+                                                               "one record for all trials or one per trial.")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Write the per-trial table (.csv/.parquet).")] = None,
+    json_: JsonOpt = False,
+    force: ForceOpt = False,
+    quiet: QuietOpt = False,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Similarity of detected grasps to recorded human grasps (Table 5.7): δR, δP, δY (deg), δT (cm), mean ± SE.
+
+    Each trial's final end-effector pose is compared with the nearest detected grasp (docs/grasping.md).
+
+    Example: sa simulate trial one.mcap --task task3 --goal mug --interface snp --assistance rbii2
+
+    Example: sa perceive scenes objects/ --kind objects --n 1
+
+    Example: sa perceive grasps objects/objects_0000.npz --out grasps.json
+
+    Example: sa perceive score-trials one.mcap --grasps grasps.json --out similarity.csv
+    """
+    set_verbosity(quiet, verbose)
+    _score_trials(recordings, grasps_file, out, json_, force)
+
+
+def _score_trials(recordings: list[Path], grasps_file: Path, out: Path | None, json_: bool, force: bool) -> None:
+    """`score-trials` (and the deprecated `score-grasps --trials`): score, print, write the table."""
+    from sa_cli.outputs import check_writable, write_table
+    from sa_cli.pipelines import perceive_grasps as pg
+
+    if out is not None:
+        check_writable(out, force)
+    res = pg.score_trials(recordings, grasps_file)
+    summary = res.summary
+    if not json_:
+        m, s = summary["mean"], summary["se"]
+        echo(f"grasp similarity to the human (n={summary['n']}): "
+             + ", ".join(f"{k} {m[k]:.2f} ± {s[k]:.2f}" for k in m))
+    if out is not None:
+        write_table(res.table, out, force)
+    if json_:
+        print_json({"human_similarity": summary})

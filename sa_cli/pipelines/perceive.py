@@ -65,9 +65,7 @@ def load_cloud(spec: str | Path, *, topic: str | None = None, index: int | None 
         opts["topic"] = topic
     if index is not None:
         opts["index"] = index
-    if time is not None:
-        opts["time"] = time
-    return read_cloud(path, units=units, **opts)
+    return read_cloud(path, units=units, time=time, **opts)
 
 
 def cloud_info(cloud: Cloud) -> dict[str, Any]:
@@ -114,26 +112,43 @@ def segmentation_record(cloud: Cloud, seg: Segmentation) -> dict[str, Any]:
 def segment_clouds(
     specs: Sequence[str | Path], cfg: SegmentConfig, *, units: str = "auto", topic: str | None = None,
     index: int | None = None, time: float | None = None, on_progress: Progress = None,
+    ex: ExecutorConfig | None = None,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
     """Segment each cloud; bad clouds are listed, not fatal.
+
+    Each cloud is one item of `sa_cli.parallel.map_ordered` on `ex` (default: this process); the records
+    come back in the order of `specs`, identical however they ran.
 
     Returns:
         (records, failures=(path, message)).
     """
-    records, failures = [], []
-    for spec in specs:
-        try:
-            cloud = load_cloud(spec, topic=topic, index=index, time=time, units=units)
-            try:
-                seg = segment_scene(cloud.xyz, cfg)
-            except ValueError as exc:
-                raise CloudError(str(exc), spec) from None
-            records.append(segmentation_record(cloud, seg))
-        except SaError as exc:
-            failures.append((str(spec), str(exc)))
-        if on_progress:
-            on_progress(1)
+    from functools import partial
+
+    from sa_cli.parallel import map_ordered
+
+    one = partial(_segment_one, cfg=cfg, units=units, topic=topic, index=index, time=time)
+    records: list[dict[str, Any]] = []
+    failures: list[tuple[str, str]] = []
+    for record, failure in map_ordered(one, [str(s) for s in specs], ex, on_done=on_progress):
+        if record is not None:
+            records.append(record)
+        elif failure is not None:
+            failures.append(failure)
     return records, failures
+
+
+def _segment_one(spec: str, *, cfg: SegmentConfig, units: str, topic: str | None, index: int | None,
+                 time: float | None) -> tuple[dict[str, Any] | None, tuple[str, str] | None]:
+    """One cloud of `segment_clouds`: (record, None) or (None, (spec, error message))."""
+    try:
+        cloud = load_cloud(spec, topic=topic, index=index, time=time, units=units)
+        try:
+            seg = segment_scene(cloud.xyz, cfg)
+        except ValueError as exc:
+            raise CloudError(str(exc), spec) from None
+        return segmentation_record(cloud, seg), None
+    except SaError as exc:
+        return None, (spec, str(exc))
 
 
 # --------------------------------------------------------------------------------------------
@@ -257,7 +272,7 @@ def _dock_one(spec: str, *, cfg: DockingConfig, units: str, topic: str | None, i
             except TransformError as exc:
                 notes.append(f"camera height {cfg.camera_height} m from the config: {exc.message}")
         if pose is not None:
-            h, up = camera_pose_from_transform(pose)
+            h, up = camera_pose_from_transform(np.asarray(pose, dtype=np.float64))
             ccfg = config_replace(cfg, camera_height=h, up_axis=tuple(float(v) for v in up))
         res = detect_docking(cloud.xyz, ccfg)
         record = docking_record(cloud, res, ccfg, source)
@@ -333,7 +348,7 @@ def plot_top_view(cloud: Cloud, res: DockingResult, cfg: DockingConfig, out: str
     colours = {"safe": "tab:green", "blocked": "tab:red", "unobserved": "tab:orange"}
     for s in res.structures:
         ax.add_patch(Polygon(s.hull, closed=True, fill=False, ec="k", lw=1.2))
-        ax.annotate(f"{s.id}: {s.shape}", s.center, ha="center", fontsize=8)
+        ax.annotate(f"{s.id}: {s.shape}", (float(s.center[0]), float(s.center[1])), ha="center", fontsize=8)
     for loc in res.locations:
         inward = np.array([math.sin(loc.yaw), math.cos(loc.yaw)])
         foot = box_footprint(loc.ground, inward, cfg)
@@ -524,21 +539,22 @@ def score_docking(truth_dir: str | Path, results: str | Path, *, tolerance: floa
     clouds_per = pd.DataFrame(shapes).groupby(["configuration", "view"]).size()
     table_rows = []
     configs = sorted(outcomes["configuration"].unique())
+    views: list[int | str] = [0, 45, -45, "all"]
     for conf in [*configs, "all"]:
-        for view in [0, 45, -45, "all"]:
+        for view_key in views:
             sel = outcomes
             if conf != "all":
                 sel = sel[sel["configuration"] == conf]
-            if view != "all":
-                sel = sel[sel["view"] == view]
+            if view_key != "all":
+                sel = sel[sel["view"] == view_key]
             counts = sel["outcome"].value_counts()
             n = int(counts.sum()) - int(counts.get("excluded", 0))  # scored locations
             ncl = int(sum(v for (c, vw), v in clouds_per.items()
-                          if (conf == "all" or c == conf) and (view == "all" or vw == view)))
+                          if (conf == "all" or c == conf) and (view_key == "all" or vw == view_key)))
             if ncl == 0:
                 continue
             table_rows.append({
-                "configuration": conf, "view": str(view), "n_clouds": ncl,
+                "configuration": conf, "view": str(view_key), "n_clouds": ncl,
                 **{k: int(counts.get(k, 0)) for k in ("TP", "FP", "TN", "FN", "excluded")},
                 "accuracy": (int(counts.get("TP", 0)) + int(counts.get("TN", 0))) / n if n else float("nan"),
             })

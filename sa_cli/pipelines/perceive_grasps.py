@@ -54,6 +54,9 @@ __all__ = [
     "ScoreResult",
     "score_object_scenes",
     "human_similarity",
+    "read_grasp_records",
+    "score_trials",
+    "TrialsScore",
 ]
 
 
@@ -547,7 +550,7 @@ def score_object_scenes(
     for i, scene, xyz, label in source:
         n_scenes += 1
         objects, _, _ = detect_objects(xyz, cfg, mlp=mlp)
-        owner = {}
+        owner: dict[int, tuple[int, DetectedObject | None]] = {}
         for det in objects:
             labs, counts = np.unique(label[det.indices], return_counts=True)
             for lab, cnt in zip(labs, counts, strict=True):
@@ -567,18 +570,18 @@ def score_object_scenes(
                                    "handle_points": handle_pts, "observed": observed, "handle_seen": handle_seen,
                                    "prescribed_seen": "+".join(sorted(want_seen))}
             row["handle_view_deg"] = _handle_view_angle(scene, obj)
-            det = owner.get(int(obj["label"]), (0, None))[1]
-            if det is None or det.model is None:
+            found = owner.get(int(obj["label"]), (0, None))[1]
+            if found is None or found.model is None:
                 row.update(pred_mlp="missed", pred_delta="missed", produced="", grasp_set_ok=False,
                            grasp_set_ok_seen=False, delta=np.nan)
             else:
-                m = det.model
-                p_mlp = mlp.predict(det.features)[0] if det.features is not None else "missed"
-                got = {g.kind for g in det.grasps}
+                m = found.model
+                p_mlp = mlp.predict(found.features)[0] if found.features is not None else "missed"
+                got = {g.kind for g in found.grasps}
                 row.update(pred_mlp=p_mlp, pred_delta=classify_delta(m.delta, cfg.primitives), delta=m.delta,
                            pred_orientation=m.orientation, pred_hollow=m.hollow, pred_handle=m.handle,
                            produced="+".join(sorted(got)), grasp_set_ok=got == want, grasp_set_ok_seen=got == want_seen,
-                           merged=det.may_be_merged)
+                           merged=found.may_be_merged)
             rows.append(row)
     if not rows:
         raise SchemaError("no object scenes to score", scene_dir)
@@ -651,6 +654,50 @@ def human_similarity(trials: Sequence[Any], grasp_docs: Sequence[dict[str, Any]]
     summary = {"n": sim.n, "mean": dict(zip(names, sim.mean.tolist(), strict=True)),
                "se": dict(zip(names, sim.se.tolist(), strict=True))}
     return df, summary
+
+
+def read_grasp_records(path: str | Path) -> list[dict[str, Any]]:
+    """The per-cloud records of a `sa perceive grasps` JSON (its ``clouds`` list, or the file as one record).
+
+    Raises:
+        ConfigError: the file cannot be read or is not JSON.
+        SchemaError: it holds no grasp record (neither a ``clouds`` list nor an ``objects`` list).
+    """
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"cannot read grasps: {exc}", p) from None
+    records = doc.get("clouds", [doc]) if isinstance(doc, dict) else None
+    if not isinstance(records, list) or not all(isinstance(r, dict) and "objects" in r for r in records):
+        raise SchemaError("not a `sa perceive grasps` JSON (no 'clouds' list of records with 'objects')", p)
+    return records
+
+
+@dataclass
+class TrialsScore:
+    """`score_trials`: one row per trial and the Table 5.7 summary (`human_similarity`)."""
+
+    table: pd.DataFrame
+    summary: dict[str, Any]
+    n_recordings: int
+
+
+def score_trials(recordings: Sequence[str | Path], grasps: str | Path) -> TrialsScore:
+    """Grasp similarity to the human (Table 5.7) of recorded trials against a `sa perceive grasps` JSON.
+
+    Each trial's final end-effector pose (base frame) is compared with the nearest detected grasp
+    (`human_similarity`); the grasps JSON holds one record for all trials or one per trial, in order.
+
+    Raises:
+        ConfigError / SchemaError: unreadable grasps file or recordings, or mismatched record counts.
+    """
+    from sa_cli.replay import load_trials  # the recording readers (mcap, rosbags): only this function needs them
+
+    records = read_grasp_records(grasps)
+    trials = [t for path in recordings for t in load_trials(path)]
+    table, summary = human_similarity(trials, records)
+    return TrialsScore(table=table, summary=summary, n_recordings=len(recordings))
 
 
 def jsonable(obj: Any) -> Any:
