@@ -222,12 +222,15 @@ def test_golden_section_on_fit_losses_agrees_with_minimize_scalar() -> None:
             return float(mean_loss(sums, counts, "trials"))
 
         j = int(np.argmin(fit.curve))
-        ref = minimize_scalar(loss, bounds=(log_grid[j - 1], log_grid[j + 1]), method="bounded",
-                              options={"xatol": rcfg.xatol})
-        # stated tolerance: |ln β*_golden − ln β*_Brent| ≤ xatol (1e-3, i.e. 0.1 % in β)
-        assert abs(np.log(fit.value) - ref.x) <= rcfg.xatol, (s, fit.value, np.exp(ref.x))
-        assert fit.loss <= ref.fun + 1e-9
-        assert fit.n_evaluations == 2 + 13  # two grid cells (0.46 in ln β) down to 1e-3
+        bounds = (log_grid[j - 1], log_grid[j + 1])
+        ref = minimize_scalar(loss, bounds=bounds, method="bounded", options={"xatol": rcfg.xatol})
+        # stated tolerance: |ln β*_golden − ln β*_Brent| ≤ 2·xatol (2e-5, i.e. 0.002 % in β)
+        assert abs(np.log(fit.value) - ref.x) <= 2 * rcfg.xatol, (s, fit.value, np.exp(ref.x))
+        assert fit.loss <= ref.fun + 1e-12
+        # and within the former Brent fit (xatol 1e-3) by its own tolerance
+        old = minimize_scalar(loss, bounds=bounds, method="bounded", options={"xatol": 1e-3})
+        assert abs(np.log(fit.value) - old.x) <= 1e-3
+        assert fit.n_evaluations == 2 + 23  # two grid cells (0.46 in ln β) down to 1e-5
 
 
 def test_golden_section_with_nothing_to_do() -> None:

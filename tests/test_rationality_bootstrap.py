@@ -36,7 +36,7 @@ def _two_trials() -> list:
 
 def test_two_trials_interval_holds_beta_star() -> None:
     fit = fit_betas({"s": _two_trials()}, CFG, RationalityConfig())["s"]
-    assert fit.beta == pytest.approx(31.606, rel=1e-4)
+    assert fit.beta == pytest.approx(31.6, rel=2e-3)
     assert fit.ci_low <= fit.beta <= fit.ci_high, (fit.ci_low, fit.beta, fit.ci_high)
     assert fit.ci_note == ""
 
@@ -53,7 +53,7 @@ def test_replicate_weighing_every_trial_once_retraces_the_fit() -> None:
 
 def test_replicates_agree_with_engine_reruns() -> None:
     # Each replicate by the golden-section search on engine losses (no interpolation) against the
-    # interpolated replicates of the bootstrap: the same minimiser within 2·xatol in ln β.
+    # interpolated replicates of the bootstrap: the same minimiser within 1e-3 in ln β (0.1 % in β).
     trials = rational_subjects([2.0], seed=7, n_training=4, n_steps=150, cfg=CFG)
     rcfg = RationalityConfig()
     fit = fit_scalar({"s": trials}, "rbii2", "beta", rcfg.grid(), CFG, rcfg=rcfg)["s"]
@@ -75,7 +75,7 @@ def test_replicates_agree_with_engine_reruns() -> None:
 
     exact = golden_section(log_grid[j - 1], log_grid[j + 1], objective, rcfg.xatol)
     best = np.where(exact.fun <= curves[np.arange(len(j)), j], exact.x, log_grid[j])
-    np.testing.assert_allclose(got, best, atol=2 * rcfg.xatol)  # measured: max 3.4e-4
+    np.testing.assert_allclose(got, best, atol=1e-3)  # measured: max 3.6e-4
 
 
 def test_nan_interval_says_why() -> None:

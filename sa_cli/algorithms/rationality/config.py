@@ -36,7 +36,10 @@ class RationalityConfig:
         grid_points: number of grid points (41: ten per decade).
         refine: run the golden-section refinement after the grid (for the fit and every bootstrap
             replicate alike).
-        xatol: the refinement stops when its bracket is at most this wide, in ln β.
+        xatol: the refinement stops when its bracket is at most this wide, in ln β (1e-5: golden-section
+            search is only as accurate as its bracket; at 1e-5 β* is exact to ~5 significant digits,
+            as Brent's method with parabolic steps reached at its former 1e-3 — measured on the demo
+            study, docs/personalization.md).
         bound_tol: β* is flagged `at_bound` when |ln β* − ln bound| ≤ this.
         average: ``"trials"`` (default, eq. 6.9): the mean over trials of each trial's mean log-loss
             (each trajectory weighs the same); ``"steps"`` pools every valid step of every trial (a
@@ -61,7 +64,7 @@ class RationalityConfig:
     grid_max: float = 1e2
     grid_points: int = 41
     refine: bool = True
-    xatol: float = 1e-3
+    xatol: float = 1e-5
     bound_tol: float = 1e-2
     average: Average = "trials"
     bootstrap: int = 1000
