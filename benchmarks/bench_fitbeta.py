@@ -1,7 +1,9 @@
 """fit-beta throughput: 30 subjects × 10 training trials × 600 steps (4 goals), β grid of 41 + refinement.
 
 The batched fit (`sa_cli.pipelines.fit_beta.fit_subjects`: every candidate × trial of every subject in
-one lock-step pass, lock-step Brent refinement, bootstrap from the stored per-trial curves) against
+one lock-step pass, a vectorised golden-section refinement of every subject at once — one batched
+engine pass per iteration — and the bootstrap replicates fitted by the same estimator on the stored
+per-trial losses) against
 `reference_fit_beta`, a straightforward fit that loops over subjects, β candidates and trials one at a
 time, each (trial, β) one `run_method("rbii2", ...)` call on a batch of one trial, then
 `minimize_scalar` per subject with the same per-trial loop. The reference is run on a subset (one
@@ -99,7 +101,7 @@ def main() -> None:
           f"{ref_time:.2f} s for {n_eval} evaluations ({per_call * 1e3:.1f} ms per trial-evaluation)")
     print(f"   reference extrapolated to the full study ({N_SUBJECTS * N_TRIALS} trials × {n_eval} evaluations): "
           f"{ref_full:.0f} s  [extrapolated from the subset, not measured]")
-    print(f"   same β* on the subset: reference {ref_beta:.6g}, batched {check:.6g} "
+    print(f"   same β* on the subset: reference (Brent) {ref_beta:.6g}, batched (golden section) {check:.6g} "
           f"(rel. diff {abs(ref_beta - check) / ref_beta:.1e})")
     best = min(timings.values())
     print(f"   speed-up vs reference: {ref_full / best:.0f}× wall (best of 1/2 workers: {best:.2f} s), "
