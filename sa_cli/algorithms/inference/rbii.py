@@ -25,6 +25,7 @@ log-loss-only mode, fit-beta) and `RbiiStepper` (one step at a time: `OnlineEsti
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypeVar, overload
 
 import numpy as np
 
@@ -42,11 +43,18 @@ from sa_cli.algorithms.inference.batch import TrialBatch
 from sa_cli.algorithms.inference.config import InferenceConfig, RbiiConfig
 from sa_cli.algorithms.interfaces import project
 from sa_cli.algorithms.policy import PolicyConfig, autonomy_commands
+from sa_cli.data import BoolArray, FloatArray, IndexArray, IntArray
+
+#: θ̄ (B, T, G) and has_input (B, T) of `Rbii.features`.
+Features = tuple[FloatArray, BoolArray]
+#: Trial indices of rows (from ``np.nonzero`` or given as int64).
+Rows = IntArray | IndexArray
+_A = TypeVar("_A", FloatArray, BoolArray, IntArray)
 
 _CHUNK = 64  # time steps per vectorised block of the feature computation (bounds memory)
 
 
-def command_angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+def command_angle(u: FloatArray, v: FloatArray) -> FloatArray:
     """Angle in [0, π] between vectors (last axis), as 2·atan2(‖û − v̂‖, ‖û + v̂‖) (stable near 0 and π).
 
     Zero vectors give π/2 (callers decide separately whether an observation exists).
@@ -60,15 +68,15 @@ def command_angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def action_features(
-    x: np.ndarray,
-    q: np.ndarray,
-    u_h: np.ndarray,
-    dof_mask: np.ndarray,
-    goals: np.ndarray,
-    goal_mask: np.ndarray,
+    x: FloatArray,
+    q: FloatArray,
+    u_h: FloatArray,
+    dof_mask: BoolArray,
+    goals: FloatArray,
+    goal_mask: BoolArray,
     rcfg: RbiiConfig,
     pcfg: PolicyConfig,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, BoolArray]:
     """θ(g) of one step (or many: leading dims broadcast) and whether the step has user input.
 
     Args:
@@ -89,7 +97,7 @@ def action_features(
     return theta, has_input
 
 
-def user_command(u_h: np.ndarray, dof_mask: np.ndarray, rcfg: RbiiConfig) -> np.ndarray:
+def user_command(u_h: FloatArray, dof_mask: BoolArray, rcfg: RbiiConfig) -> FloatArray:
     """u_h as the angle θ(g) compares it: projected onto the active mode's DoFs with ``action_space = "mode"``
     and ``project_user``, else as recorded."""
     if rcfg.action_space == "mode" and rcfg.project_user:
@@ -97,12 +105,13 @@ def user_command(u_h: np.ndarray, dof_mask: np.ndarray, rcfg: RbiiConfig) -> np.
     return u_h
 
 
-def has_user_input(u_h: np.ndarray, dof_mask: np.ndarray, rcfg: RbiiConfig) -> np.ndarray:
+def has_user_input(u_h: FloatArray, dof_mask: BoolArray, rcfg: RbiiConfig) -> BoolArray:
     """Whether a step carries an action observation: ‖u_h‖ > ``deadband`` (`user_command`), as `action_features`."""
-    return np.linalg.norm(user_command(u_h, dof_mask, rcfg), axis=-1) > rcfg.deadband
+    norm: FloatArray = np.linalg.norm(user_command(u_h, dof_mask, rcfg), axis=-1)
+    return norm > rcfg.deadband
 
 
-def theta_bar(theta_window: np.ndarray, has_window: np.ndarray) -> np.ndarray:
+def theta_bar(theta_window: FloatArray, has_window: BoolArray) -> FloatArray:
     """θ̄(g): mean of θ over the steps with input in a window (oldest → newest on the last axis).
 
     Args:
@@ -118,13 +127,13 @@ def theta_bar(theta_window: np.ndarray, has_window: np.ndarray) -> np.ndarray:
 
 
 def rbii_log_likelihood(
-    d: np.ndarray,
-    kappa: np.ndarray,
-    theta_mean: np.ndarray | None,
-    has_input: np.ndarray | None,
-    beta: np.ndarray | None,
+    d: FloatArray,
+    kappa: FloatArray,
+    theta_mean: FloatArray | None,
+    has_input: BoolArray | None,
+    beta: FloatArray | None,
     goal_axis: int = -1,
-) -> np.ndarray:
+) -> FloatArray:
     """Observation log-likelihood of a step: −d/κ (proximity) [− β·θ̄ when the step has input] (eq. 6.7).
 
     Goals lie on `goal_axis` of `d` and `theta_mean` (last by default; 0 for the goals-first filter);
@@ -141,12 +150,12 @@ def rbii_log_likelihood(
         Log-likelihoods shaped like `d` (up to a per-trial constant).
     """
     ll = d * np.expand_dims(-1.0 / kappa, goal_axis)
-    if theta_mean is not None:
+    if theta_mean is not None and has_input is not None and beta is not None:
         ll -= np.expand_dims(np.where(has_input, beta, 0.0), goal_axis) * theta_mean
     return ll
 
 
-def transition_coefficients(delta: np.ndarray, n_goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def transition_coefficients(delta: FloatArray, n_goals: IntArray) -> tuple[FloatArray, FloatArray]:
     """The transition T of eq. 6.10 acting on a normalised belief b: (T b)(g) = stay·b(g) + off.
 
     T = 1 − Δ on the diagonal and Δ/(n−1) elsewhere; as Σ_{g'≠g} b(g') = 1 − b(g),
@@ -164,12 +173,12 @@ def transition_coefficients(delta: np.ndarray, n_goals: np.ndarray) -> tuple[np.
     return stay, off
 
 
-def _transition(b: np.ndarray, stay: np.ndarray, off_mask: np.ndarray) -> np.ndarray:
+def _transition(b: FloatArray, stay: FloatArray, off_mask: FloatArray) -> FloatArray:
     """(T b)(g) = stay·b(g) + off (eq. 6.10); `off_mask` is off at valid goals, 0 at padding goals."""
     return stay * b + off_mask
 
 
-def rbii_predict(log_b: np.ndarray, delta: np.ndarray, goal_mask: np.ndarray) -> np.ndarray:
+def rbii_predict(log_b: FloatArray, delta: FloatArray, goal_mask: BoolArray) -> FloatArray:
     """Transition step log Σ_{g'} T(g|g') b(g') (eq. 6.10) of log-beliefs with goals on the last axis.
 
     The log-space view of the transition `rbii_update` applies (a check of T by hand); with off = 0
@@ -188,14 +197,14 @@ def rbii_predict(log_b: np.ndarray, delta: np.ndarray, goal_mask: np.ndarray) ->
 
 
 def rbii_update(
-    b: np.ndarray,
-    log_lik: np.ndarray,
-    stay: np.ndarray,
-    off_mask: np.ndarray,
-    first: bool | np.ndarray,
-    uniform: np.ndarray,
-    log_b: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray | None]:
+    b: FloatArray,
+    log_lik: FloatArray,
+    stay: FloatArray,
+    off_mask: FloatArray,
+    first: bool | BoolArray,
+    uniform: FloatArray,
+    log_b: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray | None]:
     """One step of Algorithm 1, goals-first: b_k ∝ P(obs_k|g)·(T b_{k−1})(g); b_0 ∝ P(obs_0|g)·P(g) (eq. 6.4).
 
     Probability space (``log_b is None``): w = e^{ℓ − max ℓ}·(T b_{k−1}), b_k = w / Σw. This equals the
@@ -256,13 +265,13 @@ def rbii_update(
     return w, None
 
 
-def auto_kappa(d0: np.ndarray, goal_mask: np.ndarray, kappa_min: float) -> np.ndarray:
+def auto_kappa(d0: FloatArray, goal_mask: BoolArray, kappa_min: float) -> FloatArray:
     """κ = ½·max_g d_0(g) over the valid goals, floored at `kappa_min` (d0 (B, G) → (B,))."""
-    dmax = np.where(goal_mask, d0, 0.0).max(axis=-1, initial=0.0)
+    dmax: FloatArray = np.where(goal_mask, d0, 0.0).max(axis=-1, initial=0.0)
     return np.maximum(0.5 * dmax, kappa_min)
 
 
-def _row_groups(delta: np.ndarray, n_goals: np.ndarray) -> list[tuple[np.ndarray | None, bool]]:
+def _row_groups(delta: FloatArray, n_goals: IntArray) -> list[tuple[IndexArray | None, bool]]:
     """Rows by the space `rbii_update` runs them in: (row indices or None for all rows, log space)."""
     stay, off = transition_coefficients(delta, n_goals)
     log_rows = (off == 0) & (np.asarray(n_goals) > 1)
@@ -284,17 +293,17 @@ class FilterInputs:
         auto_kappa: (U,) κ of ``rbii.kappa = "auto"``.
     """
 
-    d: np.ndarray
-    theta_mean: np.ndarray | None
-    has_input: np.ndarray | None
-    goal_mask: np.ndarray
-    valid: np.ndarray
-    true_goal: np.ndarray
-    auto_kappa: np.ndarray
+    d: FloatArray
+    theta_mean: FloatArray | None
+    has_input: BoolArray | None
+    goal_mask: BoolArray
+    valid: BoolArray
+    true_goal: IntArray
+    auto_kappa: FloatArray
 
     @classmethod
     def from_batch(
-        cls, batch: TrialBatch, features: tuple[np.ndarray, np.ndarray] | None, kappa_min: float
+        cls, batch: TrialBatch, features: Features | None, kappa_min: float
     ) -> FilterInputs:
         """Transpose a batch (and its `Rbii.features`, if any) to the filter's layout."""
         d = distances(batch.x, batch.goals[:, None])
@@ -310,16 +319,30 @@ class FilterInputs:
         )
 
 
+@overload
+def rbii_filter(
+    inputs: FilterInputs, kappa: FloatArray, beta: FloatArray, delta: FloatArray, *, rows: Rows | None = None,
+    n_steps: int | None = None, loss_clip: None = None,
+) -> tuple[FloatArray, FloatArray]: ...
+
+
+@overload
+def rbii_filter(
+    inputs: FilterInputs, kappa: FloatArray, beta: FloatArray, delta: FloatArray, *, rows: Rows | None = None,
+    n_steps: int | None = None, loss_clip: float,
+) -> tuple[FloatArray, IntArray]: ...
+
+
 def rbii_filter(
     inputs: FilterInputs,
-    kappa: np.ndarray,
-    beta: np.ndarray,
-    delta: np.ndarray,
+    kappa: FloatArray,
+    beta: FloatArray,
+    delta: FloatArray,
     *,
-    rows: np.ndarray | None = None,
+    rows: Rows | None = None,
     n_steps: int | None = None,
     loss_clip: float | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray] | tuple[FloatArray, IntArray]:
     """Algorithm 1 over every step of R rows, each row a trial of `inputs` with its own κ, β, Δ.
 
     Time-major lock-step: per step one `rbii_log_likelihood` and one `rbii_update` for all rows (rows
@@ -360,17 +383,17 @@ def rbii_filter(
 
 def _filter_rows(
     inputs: FilterInputs,
-    rows: np.ndarray | None,
-    kappa: np.ndarray,
-    beta: np.ndarray,
-    delta: np.ndarray,
+    rows: Rows | None,
+    kappa: FloatArray,
+    beta: FloatArray,
+    delta: FloatArray,
     log_space: bool,
     t_len: int,
     loss_clip: float | None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray] | tuple[FloatArray, IntArray]:
     """`rbii_filter` for rows that all run in the same space (`rbii_update`)."""
 
-    def take(a: np.ndarray) -> np.ndarray:  # .take: several times faster than a[:, rows]
+    def take(a: _A) -> _A:  # .take: several times faster than a[:, rows]
         return a if rows is None else a.take(rows, axis=-1)
 
     gm = take(inputs.goal_mask)
@@ -383,7 +406,7 @@ def _filter_rows(
     b = uniform
     with np.errstate(divide="ignore"):
         log_b = np.log(uniform) if log_space else None
-    use_action = inputs.theta_mean is not None
+    theta_all, has_all = inputs.theta_mean, inputs.has_input
     if loss_clip is None:
         out_b = np.empty((t_len, g, r))
         out_log = np.empty((t_len, g, r)) if log_space else None
@@ -391,8 +414,8 @@ def _filter_rows(
         sums, counts, cols = np.zeros(r), np.zeros(r, np.int64), np.arange(r)  # b.flat[g·R + r] = b[g, r]
     for k in range(t_len):
         ll = rbii_log_likelihood(
-            take(inputs.d[k]), kappa, take(inputs.theta_mean[k]) if use_action else None,
-            take(inputs.has_input[k]) if use_action else None, beta, goal_axis=0,
+            take(inputs.d[k]), kappa, take(theta_all[k]) if theta_all is not None else None,
+            take(has_all[k]) if has_all is not None else None, beta, goal_axis=0,
         )
         if neg_inf is not None:  # −inf at padding goals
             ll += neg_inf
@@ -423,9 +446,9 @@ def _filter_rows(
 
 @dataclass
 class _Params:
-    beta: np.ndarray
-    delta: np.ndarray
-    kappa: np.ndarray | None  # None: auto at the first step
+    beta: FloatArray
+    delta: FloatArray
+    kappa: FloatArray | None  # None: auto at the first step
 
 
 def _params(cfg: InferenceConfig, params: MethodParams, b: int) -> _Params:
@@ -442,15 +465,15 @@ def _params(cfg: InferenceConfig, params: MethodParams, b: int) -> _Params:
 class RbiiStepper:
     """Per-step RBII estimator over B trials (what `OnlineEstimator` drives), through `rbii_update`."""
 
-    goals: np.ndarray
-    goal_mask: np.ndarray
+    goals: FloatArray
+    goal_mask: BoolArray
     cfg: InferenceConfig
     use_action: bool
     p: _Params
-    started: np.ndarray = field(init=False)
-    kappa: np.ndarray = field(init=False)
-    theta_buf: np.ndarray = field(init=False)
-    has_buf: np.ndarray = field(init=False)
+    started: BoolArray = field(init=False)
+    kappa: FloatArray = field(init=False)
+    theta_buf: FloatArray = field(init=False)
+    has_buf: BoolArray = field(init=False)
 
     def __post_init__(self) -> None:
         b, g = self.goal_mask.shape
@@ -471,10 +494,10 @@ class RbiiStepper:
         self.has_buf = np.zeros((b, w), bool)
 
     @property
-    def log_b(self) -> np.ndarray:
+    def log_b(self) -> FloatArray:
         """(B, G) current log-belief (−inf at padding goals)."""
         with np.errstate(divide="ignore"):
-            out = np.log(self._b)
+            out: FloatArray = np.log(self._b)
         for cols, log_space in self._groups:
             if log_space:
                 part = slice(None) if cols is None else cols
@@ -514,7 +537,7 @@ class RbiiStepper:
         return StepOutput(self._b.T.copy(), self.log_b)
 
 
-def _windows(a: np.ndarray, w: int, fill: float | bool) -> np.ndarray:
+def _windows(a: _A, w: int, fill: float | bool) -> _A:
     """Trailing windows along axis 1: a (B, T, ...) → (B, T, ..., W), oldest first, front-padded."""
     pad = np.full((a.shape[0], w - 1) + a.shape[2:], fill, dtype=a.dtype)
     full = np.concatenate([pad, a], axis=1)
@@ -531,7 +554,7 @@ class Rbii:
         self.use_action = use_action
 
     def start(
-        self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams
+        self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams
     ) -> RbiiStepper:
         """A per-step estimator for B trials."""
         goal_mask = np.asarray(goal_mask, bool)
@@ -539,7 +562,7 @@ class Rbii:
             np.asarray(goals, float), goal_mask, cfg, self.use_action, _params(cfg, params, goal_mask.shape[0])
         )
 
-    def features(self, batch: TrialBatch, cfg: InferenceConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    def features(self, batch: TrialBatch, cfg: InferenceConfig) -> Features | None:
         """θ̄ (B, T, G) and has_input (B, T) for the whole batch (None for RBII-1).
 
         Independent of β, κ and Δ: `fit-beta` may compute them once and pass them to `filter`.
@@ -570,14 +593,14 @@ class Rbii:
         return theta_m, has
 
     def prepare(
-        self, batch: TrialBatch, cfg: InferenceConfig, features: tuple[np.ndarray, np.ndarray] | None
+        self, batch: TrialBatch, cfg: InferenceConfig, features: Features | None
     ) -> FilterInputs:
         """The batch and its `features` in the layout of `rbii_filter` (once per batch, for `losses`)."""
         return FilterInputs.from_batch(batch, features, cfg.rbii.kappa_min)
 
     def _row_params(
-        self, inputs: FilterInputs, cfg: InferenceConfig, params: MethodParams, rows: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        self, inputs: FilterInputs, cfg: InferenceConfig, params: MethodParams, rows: Rows | None
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         n = inputs.valid.shape[1] if rows is None else len(rows)
         p = _params(cfg, params, n)
         if p.kappa is not None:
@@ -591,7 +614,7 @@ class Rbii:
         batch: TrialBatch,
         cfg: InferenceConfig,
         params: MethodParams,
-        features: tuple[np.ndarray, np.ndarray] | None,
+        features: Features | None,
     ) -> MethodResult:
         """The recursion of Algorithm 1 (`rbii_filter`) over precomputed observation features."""
         inputs = self.prepare(batch, cfg, features)
@@ -603,10 +626,10 @@ class Rbii:
         inputs: FilterInputs,
         cfg: InferenceConfig,
         params: MethodParams,
-        rows: np.ndarray,
+        rows: Rows,
         n_steps: int,
         clip: float,
-    ) -> tuple[np.ndarray, np.ndarray]:
+    ) -> tuple[FloatArray, IntArray]:
         """Summed log-loss against the true goal and its step count per row (eq. 6.8), for fitting.
 
         The same recursion as `filter` (`rbii_filter` in its log-loss mode), without materialising the
