@@ -26,13 +26,14 @@ import io
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.csv as pacsv
+from numpy.typing import NDArray
 
+from sa_cli.data import GenericArray, IntArray, ObjectArray
 from sa_cli.errors import LogFormatError
 from sa_cli.replay.mcap_io import RawTopic
 from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
@@ -150,7 +151,7 @@ def _unique_names(names: list[str], placeholder: list[bool]) -> list[str]:
     repeated = {n for n in leaves if leaves.count(n) > 1}
     out = list(names)
     current: str | None = None
-    run, xyz = False, []
+    run, xyz = False, list[str]()
     for i, (name, ph) in enumerate(zip(names, placeholder, strict=True)):
         if ph:
             current, run, xyz = name, True, []
@@ -179,14 +180,15 @@ def _unquote(arr: pa.Array) -> pa.Array:
     return pc.if_else(quoted, pc.utf8_slice_codeunits(arr, 1, -1), arr)
 
 
-def _strings(arr: pa.Array) -> np.ndarray:
+def _strings(arr: pa.Array) -> ObjectArray:
     """A pyarrow string array as a numpy object array of str (through its dictionary: values repeat)."""
     d = pc.dictionary_encode(arr)
-    values = np.asarray(d.dictionary.to_numpy(zero_copy_only=False), dtype=object)
-    return values[d.indices.to_numpy(zero_copy_only=False).astype(np.intp)]
+    values: ObjectArray = np.asarray(d.dictionary.to_numpy(zero_copy_only=False), dtype=object)
+    out: ObjectArray = values[d.indices.to_numpy(zero_copy_only=False).astype(np.intp)]
+    return out
 
 
-def _numbers(inner: pa.Array, flat: pa.Array) -> tuple[np.ndarray | None, str]:
+def _numbers(inner: pa.Array, flat: pa.Array) -> tuple[GenericArray | None, str]:
     """List items as int64 when no row has a ``.``, exponent, nan or inf, else float64; (None, "") if not numbers.
 
     (A failing cast costs more than the whole parse, so the integer test is a regex over the rows.)
@@ -194,13 +196,14 @@ def _numbers(inner: pa.Array, flat: pa.Array) -> tuple[np.ndarray | None, str]:
     floaty = pc.any(pc.match_substring_regex(inner, "[.eEnNiI]")).as_py()
     for typ, kind in ((pa.float64(), "float64"),) if floaty else ((pa.int64(), "int64"), (pa.float64(), "float64")):
         try:
-            return pc.cast(flat, typ).to_numpy(zero_copy_only=False), kind
+            values: GenericArray = pc.cast(flat, typ).to_numpy(zero_copy_only=False)
+            return values, kind
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
             continue
     return None, ""
 
 
-def _list_column(path: Path, name: str, u: pa.Array, idx: np.ndarray) -> tuple[Any, str]:
+def _list_column(path: Path, name: str, u: pa.Array, idx: NDArray[np.intp]) -> tuple[GenericArray, str]:
     """Parse list text (``[1.0, 2.0]``) into a (n, k) array (or tuples of str), on the column's distinct values.
 
     Args:
@@ -241,7 +244,7 @@ def _list_column(path: Path, name: str, u: pa.Array, idx: np.ndarray) -> tuple[A
     return per_value[idx], "str[]"
 
 
-def _convert(path: Path, name: str, col: pa.ChunkedArray) -> tuple[Any, str]:
+def _convert(path: Path, name: str, col: pa.ChunkedArray) -> tuple[GenericArray | None, str]:
     """One CSV column as numpy (see `ColumnInfo` for the kinds)."""
     arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
     t = arr.type
@@ -275,7 +278,7 @@ SMALL = 64  # a text column with at most this many distinct values is unquoted i
 ABSOLUTE_NS = 10**17  # log times at or above this (1973 in ns since 1970) are absolute, not since the bag's start
 
 
-def _log_ns(values: np.ndarray) -> np.ndarray:
+def _log_ns(values: GenericArray) -> IntArray:
     """rosbagTimestamp as int ns, whichever way the script variant wrote it.
 
     Integers of 10^17 and more are ns since 1970 (the original script writes ``str(t)`` of a rospy.Time,
@@ -324,9 +327,9 @@ def read_topic(path: str | Path, topic: str | None = None) -> CsvTopic:
     except OSError as exc:
         raise LogFormatError(f"cannot read: {exc.strerror or exc}", path) from None
     names = _header(path, buf)
-    bad: list[Any] = []
+    bad: list[pacsv.InvalidRow] = []
 
-    def on_bad(row: Any) -> str:
+    def on_bad(row: pacsv.InvalidRow) -> str:
         bad.append(row)
         return "skip"
 
@@ -359,14 +362,14 @@ def read_topic(path: str | Path, topic: str | None = None) -> CsvTopic:
     if ts.null_count:
         raise LogFormatError(f"{TIME_COLUMN} is empty in {ts.null_count} row(s)", path)
     log_ns = _log_ns(ts.to_numpy() if table.num_rows else np.zeros(0))
-    converted: list[tuple[Any, str]] = []
+    converted: list[tuple[GenericArray | None, str]] = []
     if table.num_rows == 0:
         converted = [(None, "empty") for _ in names[1:]]
     else:
         converted = [_convert(path, n, table.column(i + 1)) for i, n in enumerate(names[1:])]
     placeholder = [kind in ("placeholder", "empty") for _, kind in converted]
     unique = _unique_names(names[1:], placeholder)
-    cols: dict[str, Any] = {}
+    cols: dict[str, GenericArray] = {}
     columns: list[ColumnInfo] = []
     for i, ((value, kind), csv_name, col_name) in enumerate(zip(converted, names[1:], unique, strict=True)):
         if value is None:
@@ -381,7 +384,7 @@ def read_topic(path: str | Path, topic: str | None = None) -> CsvTopic:
         log_ns = log_ns[order]
         cols = {k: v[order] for k, v in cols.items()}
         problems.append(f"{name}: rows not in {TIME_COLUMN} order (sorted)")
-    return CsvTopic(path, DecodedTopic(name, "", log_ns, cols, None), columns, problems)
+    return CsvTopic(path, DecodedTopic(name, "", log_ns, dict(cols), None), columns, problems)
 
 
 # ------------------------------------------------------------------------------------------- folders
@@ -500,7 +503,7 @@ def decode(
     return rec
 
 
-def header_stamps(dt: DecodedTopic) -> np.ndarray | None:
+def header_stamps(dt: DecodedTopic) -> IntArray | None:
     """Absolute header stamps (int ns since 1970) of a bag2csv topic from its ``secs`` / ``nsecs`` columns.
 
     None when the topic has no such columns. These are on another clock than ``dt.log_ns`` (seconds
@@ -532,10 +535,10 @@ def bag_start_ns(rec: Recording) -> int | None:
     return int(np.median(np.concatenate(diffs)))
 
 
-class CsvMessage(dict):  # type: ignore[type-arg]
+class CsvMessage(dict[str, object]):
     """One row of a bag2csv topic as `read_messages` yields it: a dict of column values, also as attributes."""
 
-    def __getattr__(self, key: str) -> Any:
+    def __getattr__(self, key: str) -> object:
         try:
             return self[key]
         except KeyError:

@@ -35,7 +35,7 @@ def example_trial(
     goals = np.c_[rng.normal(size=(3, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (3, 1))]
     t_change = t[n // 2] if n else 0.0
     true_goal = np.where(t >= t_change, 1, 0)
-    kw: dict = {}
+    kw: dict[str, object] = {}
     if full:
         belief = rng.random((n, 3))
         belief /= belief.sum(1, keepdims=True)

@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import re
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 import pandas as pd
 
+from sa_cli.data import IntArray, JsonDict
 from sa_cli.errors import ConfigError, LogFormatError, SaError
 from sa_cli.outputs import atomic_paths, check_writable, write_table
-from sa_cli.parallel import ExecutorConfig
+from sa_cli.parallel import ExecutorConfig, Progress
 from sa_cli.replay import bag2csv
 from sa_cli.replay.load import load_many, load_trials
 from sa_cli.replay.mcap_io import OutTopic, write_mcap
@@ -22,6 +23,12 @@ from sa_cli.replay.msgs import convert_obj
 from sa_cli.replay.reader import Recording, TypeResolver, detect_format, expand_paths, open_recording, topic_info
 from sa_cli.replay.topics import load_topic_map
 from sa_cli.replay.trial import Trial
+
+if TYPE_CHECKING:
+    from rosbags.interfaces.typing import Typesdict
+    from rosbags.typesys.store import Typestore
+
+    from sa_cli.replay.mcap_io import RawTopic
 
 FORMATS = ("mcap", "rosbag1", "rosbag2")
 
@@ -45,7 +52,7 @@ def recording_info(
     topic_map: str | None = None,
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
-) -> dict[str, Any]:
+) -> JsonDict:
     """What `sa log info` reports for one recording.
 
     Returns:
@@ -56,12 +63,13 @@ def recording_info(
         LogFormatError: the container cannot be read at all.
     """
     path = Path(path)
-    csv_topics: dict[str, Any] = {}
+    csv_topics: dict[str, bag2csv.CsvTopic] = {}
+    raws: list[RawTopic] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if detect_format(path) == "bag2csv":  # parsed once, for the counts and the per-column types
             csv_topics, _ = bag2csv.read_folder(path)
-            fmt, raws = "bag2csv", []
+            fmt = "bag2csv"
             problems = [p for ct in csv_topics.values() for p in ct.problems]
         else:
             fmt, raws, problems = open_recording(path)
@@ -69,22 +77,23 @@ def recording_info(
     infos = [topic_info(rt) for rt in raws] + [bag2csv.topic_info(ct) for ct in csv_topics.values()]
     firsts = [i.first_ns for i in infos if i.first_ns is not None]
     lasts = [i.last_ns for i in infos if i.last_ns is not None]
-    out: dict[str, Any] = {
+    topics: list[JsonDict] = [
+        {
+            "topic": i.topic,
+            "type": i.msgtype,
+            "encoding": i.encoding,
+            "count": i.count,
+            "declared": i.declared,
+            "rate_hz": None if i.rate_hz is None else round(i.rate_hz, 3),
+            "start_s": None if i.first_ns is None else i.first_ns / 1e9,
+            "end_s": None if i.last_ns is None else i.last_ns / 1e9,
+        }
+        for i in infos
+    ]
+    out: JsonDict = {
         "path": str(path),
         "format": fmt,
-        "topics": [
-            {
-                "topic": i.topic,
-                "type": i.msgtype,
-                "encoding": i.encoding,
-                "count": i.count,
-                "declared": i.declared,
-                "rate_hz": None if i.rate_hz is None else round(i.rate_hz, 3),
-                "start_s": None if i.first_ns is None else i.first_ns / 1e9,
-                "end_s": None if i.last_ns is None else i.last_ns / 1e9,
-            }
-            for i in infos
-        ],
+        "topics": topics,
         "messages": sum(i.count for i in infos),
         "duration_s": (max(lasts) - min(firsts)) / 1e9 if firsts else 0.0,
         "schema_version": None,
@@ -93,7 +102,7 @@ def recording_info(
         "problems": problems,
     }
     if csv_topics:
-        _add_csv_columns(out, csv_topics)
+        out["clock"] = _add_csv_columns(path, topics, csv_topics)
     names = [i.topic for i in infos]
     map_name = topic_map or auto_map(names)
     if map_name is not None:
@@ -115,16 +124,17 @@ def recording_info(
     return out
 
 
-def _add_csv_columns(out: dict[str, Any], csv_topics: dict[str, Any]) -> None:
-    """bag2csv: each topic's columns with their inferred types, and the two clocks (docs/log-format.md)."""
-    for entry in out["topics"]:
-        ct = csv_topics[entry["topic"]]
+def _add_csv_columns(path: Path, topics: list[JsonDict], csv_topics: dict[str, bag2csv.CsvTopic]) -> JsonDict:
+    """bag2csv: each topic's columns with their inferred types (added to `topics`), and the two clocks
+    (returned; docs/log-format.md)."""
+    for entry in topics:
+        ct = csv_topics[str(entry["topic"])]
         entry["file"] = ct.path.name
         entry["columns"] = [{"name": c.name or c.csv_name, "csv": c.csv_name, "type": c.kind} for c in ct.columns]
-    rec = Recording(Path(out["path"]), "bag2csv", {t: ct.decoded for t, ct in csv_topics.items()}, [])
+    rec = Recording(path, "bag2csv", {t: ct.decoded for t, ct in csv_topics.items()}, [])
     start = bag2csv.bag_start_ns(rec)
     kind = bag2csv.log_clock(rec)
-    out["clock"] = {
+    return {
         "log_clock": kind,
         "log": {
             "relative": "rosbagTimestamp: seconds since the bag's start (start_s, end_s, log_ns)",
@@ -138,7 +148,7 @@ def _add_csv_columns(out: dict[str, Any], csv_topics: dict[str, Any]) -> None:
     }
 
 
-def trial_summary(t: Trial) -> dict[str, Any]:
+def trial_summary(t: Trial) -> JsonDict:
     """One trial's id, metadata and size, for info output."""
     i = t.info
     return {
@@ -162,7 +172,20 @@ def trial_summary(t: Trial) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------- convert
 
 
-def convert(src: str | Path, dst: str | Path, to: str, force: bool = False, storage: str = "mcap") -> dict[str, Any]:
+class ConvertResult(TypedDict):
+    """What `convert` wrote: the output, its format, topics and messages written, topics skipped, problems."""
+
+    output: str
+    format: str
+    topics: int
+    messages: int
+    skipped: list[str]
+    problems: list[str]
+
+
+def convert(
+    src: str | Path, dst: str | Path, to: str, force: bool = False, storage: str = "mcap"
+) -> ConvertResult:
     """Convert a recording to another container, keeping every decodable topic.
 
     CDR and ROS1 payloads are translated with rosbags (`cdr_to_ros1` / `ros1_to_cdr`); topics whose
@@ -196,7 +219,7 @@ def convert(src: str | Path, dst: str | Path, to: str, force: bool = False, stor
     _, raws, problems = open_recording(src)
     resolver = TypeResolver()
     rv_out = 1 if to == "rosbag1" else 2
-    written: list[tuple[Any, bytes, np.ndarray, str, str]] = []  # (tc, buf, starts, msgdef, md5)
+    written: list[_Written] = []  # (tc, buf, starts, msgdef, md5)
     skipped: list[str] = []
     mcap_raw: list[OutTopic] = []
     for rt in raws:
@@ -270,13 +293,16 @@ class _ConvTopic:
 
     topic: str
     msgtype: str
-    log_ns: np.ndarray
-    store: Any
+    log_ns: IntArray
+    store: Typestore
 
 
-def _types_of(store: Any, mt: str) -> dict[str, Any]:
+_Written = tuple[_ConvTopic, bytes, IntArray, str, str]  # a converted topic: (topic, buffer, starts, msgdef, md5)
+
+
+def _types_of(store: Typestore, mt: str) -> Typesdict:
     """A type and every type it depends on, as field definitions (for registering elsewhere)."""
-    out: dict[str, Any] = {}
+    out: Typesdict = {}
     todo = [mt]
     while todo:
         name = todo.pop()
@@ -285,15 +311,17 @@ def _types_of(store: Any, mt: str) -> dict[str, Any]:
         consts, fields_ = store.fielddefs[name]
         out[name] = (consts, fields_)
         for _, desc in fields_:
-            node = int(desc[0])
-            if node == 2:
-                todo.append(desc[1])
-            elif node in (3, 4) and int(desc[1][0][0]) == 2:
-                todo.append(desc[1][0][1])
+            node, arg = int(desc[0]), desc[1]
+            if node == 2 and isinstance(arg, str):  # a message field
+                todo.append(arg)
+            elif node in (3, 4) and isinstance(arg, tuple) and isinstance(arg[0], tuple):  # array / sequence
+                elem = arg[0]
+                if int(elem[0]) == 2 and isinstance(elem[1], str):  # ... of messages
+                    todo.append(elem[1])
     return out
 
 
-def _write_bag(dst: Path, written: list[Any], to: str, storage: str, force: bool) -> None:
+def _write_bag(dst: Path, written: list[_Written], to: str, storage: str, force: bool) -> None:
     import shutil
     import tempfile
 
@@ -381,7 +409,7 @@ def steps_table(trials: Sequence[Trial]) -> pd.DataFrame:
     twist = ("vx", "vy", "vz", "wx", "wy", "wz")
     for tr in trials:
         n, i = tr.n_steps, tr.info
-        d: dict[str, Any] = {
+        d: dict[str, object] = {
             "trial_id": [tr.trial_id] * n,
             "source": [tr.source] * n,
             "study": [i.study] * n,
@@ -467,7 +495,7 @@ def export(
     force: bool = False,
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
-    on_progress: Callable[[int], object] | None = None,
+    on_progress: Progress | None = None,
     command_timeout: float = 0.5,
     workers: int = 1,
     executor: ExecutorConfig | None = None,

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from sa_cli.data import FloatArray, IntArray
 from sa_cli.errors import LogFormatError
 
 TF_TOPICS = ("/tf", "/tf_static")
@@ -37,9 +38,9 @@ class _Edge:
     stamps: list[int] = field(default_factory=list)
     translations: list[Sequence[float]] = field(default_factory=list)
     rotations: list[Sequence[float]] = field(default_factory=list)
-    _sorted: tuple[np.ndarray, np.ndarray, Rotation] | None = None
+    _sorted: tuple[IntArray, FloatArray, Rotation] | None = None
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, Rotation]:
+    def arrays(self) -> tuple[IntArray, FloatArray, Rotation]:
         if self._sorted is None:
             stamps = np.asarray(self.stamps, dtype=np.int64)
             order = np.argsort(stamps, kind="stable")
@@ -51,7 +52,7 @@ class _Edge:
         return self._sorted
 
 
-def _matrix(rotation: Rotation, translation: np.ndarray) -> np.ndarray:
+def _matrix(rotation: Rotation, translation: FloatArray) -> FloatArray:
     """(N, 4, 4) homogeneous transforms from N rotations and (N, 3) translations."""
     n = len(translation)
     m = np.zeros((n, 4, 4))
@@ -153,7 +154,7 @@ class TransformBuffer:
                 raise TransformError(f"the transform tree has a cycle through {frame!r}")
         return chain
 
-    def _edge_at(self, child: str, stamps: np.ndarray) -> np.ndarray:
+    def _edge_at(self, child: str, stamps: IntArray) -> FloatArray:
         """(N, 4, 4) parent_from_child at each stamp."""
         edge = self._edges[child]
         times, trans, rot = edge.arrays()
@@ -205,7 +206,7 @@ class TransformBuffer:
                     lo, hi = max(lo, int(times[0])), min(hi, int(times[-1]))
         return int(lo), int(hi)
 
-    def lookup(self, target: str, source: str, stamp_ns: int | Sequence[int] | np.ndarray) -> np.ndarray:
+    def lookup(self, target: str, source: str, stamp_ns: int | Sequence[int] | IntArray) -> FloatArray:
         """`target_from_source` at one stamp (4, 4) or at each of N stamps (N, 4, 4).
 
         Raises:
@@ -217,11 +218,11 @@ class TransformBuffer:
         stamps = np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
         eye = np.broadcast_to(np.eye(4), (len(stamps), 4, 4))
 
-        def ancestor_from(children: list[str]) -> np.ndarray:
+        def ancestor_from(children: list[str]) -> FloatArray:
             out = eye.copy()
             for child in children:
                 out = self._edge_at(child, stamps) @ out
             return out
 
-        result = np.linalg.inv(ancestor_from(to_target)) @ ancestor_from(to_source)
+        result: FloatArray = np.linalg.inv(ancestor_from(to_target)) @ ancestor_from(to_source)
         return result[0] if scalar else result

@@ -13,15 +13,20 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from sa_cli.data import FloatArray, IntArray, ObjectArray
 from sa_cli.errors import SchemaError
 from sa_cli.outputs import atomic_path, check_writable
 from sa_cli.replay import codec
+from sa_cli.replay.codec import ColumnTable
 from sa_cli.replay.msgs import convert_obj, msgdef, normalize_type, typestore
 from sa_cli.replay.trial import Trial
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Msg
 
 FRAME_ID = "base"
 NOT_RECORDED_GOAL = -2  # Assistance.predicted_goal when g* was not recorded
@@ -34,21 +39,29 @@ class TopicColumns:
 
     topic: str
     msgtype: str
-    log_ns: np.ndarray
-    cols: dict[str, Any] = field(default_factory=dict)
-    objects: list[Any] | None = None
+    log_ns: IntArray
+    cols: ColumnTable = field(default_factory=dict)
+    objects: list[Msg] | None = None
 
     @property
     def count(self) -> int:
         return int(self.log_ns.shape[0])
 
 
-def _ns(trial: Trial, t: np.ndarray | Sequence[float]) -> np.ndarray:
-    return trial.start_ns + np.round(np.asarray(t, float) * 1e9).astype(np.int64)
+class _Timed(Protocol):
+    """An event, goal change or human prediction: a record at a time `t` (s) in the trial."""
+
+    @property
+    def t(self) -> float: ...
 
 
-def _header(ns: np.ndarray, ros_version: int) -> dict[str, Any]:
-    cols: dict[str, Any] = {
+def _ns(trial: Trial, t: object) -> IntArray:
+    ns: IntArray = trial.start_ns + np.round(np.asarray(t, float) * 1e9).astype(np.int64)
+    return ns
+
+
+def _header(ns: IntArray, ros_version: int) -> ColumnTable:
+    cols: ColumnTable = {
         "header.stamp.sec": ns // 1_000_000_000,
         "header.stamp.nanosec": ns % 1_000_000_000,
         "header.frame_id": np.full(ns.shape[0], FRAME_ID, dtype=object),
@@ -58,14 +71,14 @@ def _header(ns: np.ndarray, ros_version: int) -> dict[str, Any]:
     return cols
 
 
-def _twist(ns: np.ndarray, v: np.ndarray, ros_version: int) -> dict[str, Any]:
+def _twist(ns: IntArray, v: FloatArray, ros_version: int) -> ColumnTable:
     cols = _header(ns, ros_version)
     for i, k in enumerate(("linear.x", "linear.y", "linear.z", "angular.x", "angular.y", "angular.z")):
         cols[f"twist.{k}"] = v[:, i]
     return cols
 
 
-def _strings(values: Sequence[str]) -> np.ndarray:
+def _strings(values: Sequence[str]) -> ObjectArray:
     return np.array(list(values), dtype=object)
 
 
@@ -112,7 +125,7 @@ def trial_topics(trial: Trial, ros_version: int = 2) -> list[TopicColumns]:
 
     store = typestore(ros_version)
     T = store.types
-    hdr_kw: dict[str, Any] = {"seq": 0} if ros_version == 1 else {}
+    hdr_kw: dict[str, int] = {"seq": 0} if ros_version == 1 else {}
     header = T["std_msgs/msg/Header"](
         stamp=T["builtin_interfaces/msg/Time"](sec=int(t0[0] // 1_000_000_000), nanosec=int(t0[0] % 1_000_000_000)),
         frame_id=FRAME_ID,
@@ -183,7 +196,7 @@ def trial_topics(trial: Trial, ros_version: int = 2) -> list[TopicColumns]:
         bcols["values"] = trial.body
         out.append(TopicColumns("/sa/bmi/body", "sa_msgs/msg/BodySignals", ns, bcols))
 
-    def small(topic: str, msgtype: str, items: Sequence[Any], fields: dict[str, str]) -> None:
+    def small(topic: str, msgtype: str, items: Sequence[_Timed], fields: dict[str, str]) -> None:
         if not items:
             return
         ens = _ns(trial, [e.t for e in items])
@@ -231,7 +244,7 @@ def _plan(ros_version: int, msgtype: str) -> tuple[codec.Op, ...]:
     return codec.compile_plan(typestore(ros_version), msgtype)
 
 
-def encode_topic(tc: TopicColumns, ros_version: int = 2) -> tuple[bytes, np.ndarray]:
+def encode_topic(tc: TopicColumns, ros_version: int = 2) -> tuple[bytes, IntArray]:
     """Serialize one topic: vectorized when possible, rosbags per message otherwise.
 
     Returns:
@@ -252,8 +265,8 @@ def encode_topic(tc: TopicColumns, ros_version: int = 2) -> tuple[bytes, np.ndar
 
 
 def merge_topics(
-    trials: Sequence[Trial], ros_version: int = 2, messages: Sequence[tuple[str, str, int, Any]] = ()
-) -> list[tuple[TopicColumns, bytes, np.ndarray]]:
+    trials: Sequence[Trial], ros_version: int = 2, messages: Sequence[tuple[str, str, int, object]] = ()
+) -> list[tuple[TopicColumns, bytes, IntArray]]:
     """All trials' topics (and extra messages), serialized, with the same topic concatenated.
 
     Args:
@@ -270,12 +283,12 @@ def merge_topics(
     for (_, e0, a), (s1, _, b) in zip(spans, spans[1:], strict=False):
         if s1 <= e0:
             raise SchemaError(f"trials {a} and {b} overlap in time; give them different start_ns")
-    merged: dict[str, list[tuple[TopicColumns, bytes, np.ndarray]]] = {}
+    merged: dict[str, list[tuple[TopicColumns, bytes, IntArray]]] = {}
     for trial in sorted(trials, key=lambda tr: tr.start_ns):
         for tc in trial_topics(trial, ros_version):
             buf, starts = encode_topic(tc, ros_version)
             merged.setdefault(tc.topic, []).append((tc, buf, starts))
-    by_topic: dict[tuple[str, str], list[tuple[int, Any]]] = {}
+    by_topic: dict[tuple[str, str], list[tuple[int, object]]] = {}
     for topic, msgtype, ns, msg in messages:
         by_topic.setdefault((topic, normalize_type(msgtype)), []).append((int(ns), msg))
     store = typestore(ros_version)
@@ -291,13 +304,15 @@ def merge_topics(
             out.append(parts[0])
             continue
         log = np.concatenate([p[0].log_ns for p in parts])
-        bufs, starts, base = [], [np.zeros(1, np.int64)], 0
+        bufs: list[bytes] = []
+        offsets: list[IntArray] = [np.zeros(1, np.int64)]
+        base = 0
         for _, buf, st in parts:
             bufs.append(buf)
-            starts.append(st[1:] + base)
+            offsets.append(st[1:] + base)
             base += len(buf)
         tc = TopicColumns(parts[0][0].topic, parts[0][0].msgtype, log)
-        out.append((tc, b"".join(bufs), np.concatenate(starts)))
+        out.append((tc, b"".join(bufs), np.concatenate(offsets)))
     return out
 
 
@@ -309,7 +324,7 @@ def write_trials(
     storage: str = "mcap",
     force: bool = False,
     compression: str = "zstd",
-    messages: Sequence[tuple[str, str, int, Any]] = (),
+    messages: Sequence[tuple[str, str, int, object]] = (),
 ) -> Path:
     """Write trials as one schema-v1 recording.
 
