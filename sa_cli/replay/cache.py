@@ -16,18 +16,22 @@ import os
 import shutil
 import tempfile
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from sa_cli.data import GenericArray, ObjectArray
 from sa_cli.outputs import sha256_file
-from sa_cli.replay.codec import Ragged
+from sa_cli.replay.codec import Column, Ragged
 from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
+
+if TYPE_CHECKING:
+    from sa_cli.data import Trial
 
 READER_VERSION = 3
 
@@ -48,7 +52,23 @@ def cache_key(path: str | Path, map_digest: str, file_hash: str | None = None) -
     return f"{digest[:32]}-{map_digest}-v{READER_VERSION}"
 
 
-def _to_arrow(value: Any) -> tuple[pa.Array, dict[str, Any]]:
+class ColumnMeta(TypedDict, total=False):
+    """How one cached column is stored (``meta.json``): its kind and what rebuilding it needs."""
+
+    kind: str
+    dtype: str
+    width: int
+    values: list[str] | list[list[str]]
+
+
+#: One recording's row of the study dataset: its trials, the warnings reading it gave ((category, message)) and
+#: its topic names when the map was detected from them.
+StudyRow = tuple[list["Trial"], list[tuple[str, str]], list[str] | None]
+#: A recording just read, for `StudyCache.put`: (its SHA-256, path, trials, warnings, topic names or None).
+NewRow = tuple[str, Path, Sequence["Trial"], list[tuple[str, str]], Sequence[str] | None]
+
+
+def _to_arrow(value: Column) -> tuple[pa.Array, ColumnMeta]:
     if isinstance(value, Ragged) and value.values.ndim == 1:
         offsets = pa.array(value.offsets, pa.int64())
         return pa.LargeListArray.from_arrays(offsets, pa.array(value.values)), {
@@ -88,21 +108,23 @@ def _to_arrow(value: Any) -> tuple[pa.Array, dict[str, Any]]:
     ), {"kind": "json"}
 
 
-def _from_arrow(col: pa.ChunkedArray, meta: dict[str, Any], n: int) -> Any:
+def _from_arrow(col: pa.ChunkedArray, meta: ColumnMeta, n: int) -> Column:
     kind = meta["kind"]
     if kind == "1d":
-        return col.to_numpy()
+        plain: GenericArray = col.to_numpy()
+        return plain
     if kind == "2d":
         flat = pa.concat_arrays([c.flatten() for c in col.chunks]) if col.num_chunks else pa.array([])
         return np.asarray(flat.to_numpy(zero_copy_only=False), dtype=np.dtype(meta["dtype"])).reshape(n, meta["width"])
     if kind in ("str", "strtuple"):
         values = np.fromiter(
-            (v if kind == "str" else tuple(v) for v in meta["values"]), dtype=object, count=len(meta["values"])
+            (v if isinstance(v, str) else tuple(v) for v in meta["values"]), dtype=object, count=len(meta["values"])
         )
         codes = col.to_numpy()
         if codes.size and (codes.min() < 0 or codes.max() >= len(values)):
             raise ValueError("string codes out of range")
-        return values[codes]
+        strings: ObjectArray = values[codes]
+        return strings
     if kind == "ragged_flat":
         flat = pa.concat_arrays(col.chunks) if col.num_chunks != 1 else col.chunk(0)
         offsets = np.asarray(flat.offsets.to_numpy(zero_copy_only=False), np.int64)
@@ -261,7 +283,7 @@ _TRIAL_ARRAYS = (
 )  # fmt: skip
 
 
-def study_context(parts: dict[str, Any]) -> str:
+def study_context(parts: dict[str, object]) -> str:
     """Digest of what a recording's trials depend on besides its bytes (the study dataset's folder name)."""
     import hashlib
 
@@ -277,7 +299,7 @@ def study_context(parts: dict[str, Any]) -> str:
 
 
 def trials_to_row(
-    trials: list[Any], warns: list[tuple[str, str]], path: Path, topics: Any = None
+    trials: Sequence[Trial], warns: list[tuple[str, str]], path: Path, topics: Sequence[str] | None = None
 ) -> tuple[str, bytes]:
     """(meta JSON, array bytes) of one recording's trials.
 
@@ -314,7 +336,7 @@ def trials_to_row(
     return json.dumps(doc), b"".join(blobs)
 
 
-def trials_from_row(meta: str, data: Any, base: int, path: Path) -> tuple[list[Any], list[tuple[str, str]], Any]:
+def trials_from_row(meta: str, data: bytes | memoryview, base: int, path: Path) -> StudyRow:
     """The trials, warnings and topic names of one row (`data` a buffer holding its arrays from offset `base`).
 
     Raises:
@@ -352,7 +374,7 @@ class StudyCache:
 
     def __init__(self, cache_dir: str | Path | None, context: str) -> None:
         self.dir = Path(cache_dir or default_cache_dir()) / "trials" / context
-        self.rows: dict[tuple[str, str], tuple[Any, int]] = {}  # (hash, name) -> (shard table, row)
+        self.rows: dict[tuple[str, str], tuple[pa.Table, int]] = {}  # (hash, name) -> (shard table, row)
         self.shards: list[Path] = []
         self._open()
 
@@ -374,7 +396,7 @@ class StudyCache:
             for i, key in enumerate(zip(keys, names, strict=True)):
                 self.rows.setdefault(key, (table, i))
 
-    def get(self, file_hash: str, path: Path) -> tuple[list[Any], list[tuple[str, str]], Any] | None:
+    def get(self, file_hash: str, path: Path) -> StudyRow | None:
         """The cached trials, warnings and topic names of a recording, or None."""
         hit = self.rows.get((file_hash, path.name))
         if hit is None:
@@ -394,7 +416,7 @@ class StudyCache:
         except Exception:  # noqa: BLE001 - a damaged row is a miss
             return None
 
-    def put(self, rows: list[tuple[str, Path, list[Any], list[tuple[str, str]], Any]]) -> None:
+    def put(self, rows: Sequence[NewRow]) -> None:
         """Write the trials of newly read recordings as one shard (hash, path, trials, warnings, topics per row)."""
         import hashlib
 

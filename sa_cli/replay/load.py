@@ -303,7 +303,8 @@ def load_many(
                     hashes[path] = digest
                 hit = study.get(digest, path)
                 if hit is not None:
-                    results[i] = (hit[0], None, [(_category(c), m) for c, m in hit[1]], hit[2])
+                    topics = None if hit[2] is None else tuple(hit[2])
+                    results[i] = (hit[0], None, [(_category(c), m) for c, m in hit[1]], topics)
                     _remember_topics(path, hit[2])
                     if on_progress is not None:
                         on_progress(1)
