@@ -380,6 +380,17 @@ def test_list_edge_cases(tmp_path: Path) -> None:
         decode_recording(d, topics={"/gap"})
 
 
+def test_string_list_items_holding_commas_stay_whole(tmp_path: Path) -> None:
+    # genpy writes a string[] as str(list): each item quoted by Python's repr, commas inside items unescaped
+    d = tmp_path / "s"
+    items = ["pick up, then pour", "it's", 'say "hi"', "a\\b", ""]
+    write_topic(d, "_prompts.csv", ["options"], [["1.0", str(items)], ["2.0", str(items[:1])], ["3.0", "[x, y]"]])
+    (names,) = decode_recording(d).topics["/prompts"].cols.values()
+    assert names.tolist() == [tuple(items), (items[0],), ("x", "y")]  # unquoted text: split at the commas
+    with read_messages(d) as reader:
+        assert [m.msg["options"] for m in reader if m.topic == "/prompts"][0] == tuple(items)
+
+
 def test_convert_refuses_a_bag2csv_folder(session: Path, tmp_path: Path) -> None:
     from sa_cli.replay.logtools import convert
 

@@ -235,13 +235,30 @@ def _list_column(path: Path, name: str, u: pa.Array, idx: NDArray[np.intp]) -> t
         table = np.zeros((m, hi), values.dtype)
         table[~empty] = values.reshape(-1, hi)
         return table[idx], f"{kind}[{hi}]"
-    # lists of strings: one tuple per row (the codec's convention for string[] fields)
+    # lists of strings: one tuple per row (the codec's convention for string[] fields); each distinct text is
+    # read as the Python list literal genpy wrote, so an item holding a comma stays one item
     texts = _strings(_unquote(flat))
     offsets = np.r_[0, np.cumsum(lens[~empty])]
-    tuples = iter([tuple(texts[a:b]) for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)])
+    split = iter([tuple(texts[a:b]) for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)])
+    cells = u.to_pylist()
     per_value = np.empty(m, dtype=object)
-    per_value[:] = [() if e else next(tuples) for e in empty.tolist()]
-    return per_value[idx], "str[]"
+    per_value[:] = [() if e else _string_list(cell, next(split)) for e, cell in zip(empty.tolist(), cells, strict=True)]
+    out: GenericArray = per_value[idx]
+    return out, "str[]"
+
+
+def _string_list(text: str, split: tuple[object, ...]) -> tuple[object, ...]:
+    """The items of list text ``['a, b', "it's"]`` as genpy writes a string[] (Python's repr of a list: quoted,
+    escaped items), by `ast.literal_eval`; text that is not such a literal keeps its comma-split items."""
+    import ast
+
+    try:
+        value = ast.literal_eval(text.strip())
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        return split
+    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+        return tuple(value)
+    return split
 
 
 def _convert(path: Path, name: str, col: pa.ChunkedArray) -> tuple[GenericArray | None, str]:
