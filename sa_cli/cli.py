@@ -70,7 +70,8 @@ class _Commands(MutableMapping[str, Any]):
             assert isinstance(obj, typer.Typer)
             return TyperInfo(obj, name=name)
         single = typer.Typer()
-        single.command(name)(obj)  # type: ignore[arg-type]  # a command function of the registry
+        assert callable(obj)
+        single.command(name)(obj)
         return single.registered_commands[0]
 
     def summary(self, name: str) -> Any:

@@ -107,8 +107,8 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: expected a list, got {value!r}")
-        args = typing.get_args(hint)
-        item = args[0] if args else Any
+        item_args = typing.get_args(hint)
+        item = item_args[0] if item_args else Any
         return tuple(_coerce(v, item, where) for v in value)
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -209,7 +209,7 @@ def build_config(
         for k in reversed(keys[:-1]):
             nested = {k: nested}
         data = merge(data, nested)
-    base = dataclasses.asdict(cls())  # type: ignore[call-arg]
+    base = dataclasses.asdict(cls())  # type: ignore[call-overload]  # C is any config dataclass, not bound
     if path is not None:  # a bad value in the file is the file's error (the message names it)
         try:
             from_dict(cls, merge(base, file_data), section or "")

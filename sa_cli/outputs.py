@@ -88,9 +88,9 @@ def atomic_paths(paths: Sequence[str | Path], force: bool = False) -> Iterator[l
     try:
         for out in outs:
             out.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix or ".tmp", dir=out.parent)
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix or ".tmp", dir=out.parent)
             os.close(fd)
-            tmps.append(Path(tmp))
+            tmps.append(Path(tmp_name))
         yield list(tmps)
         moved: list[Path] = []
         try:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, SupportsInt
 
 import typer
 
@@ -82,7 +82,7 @@ def info_cmd(
                 "path": str(given),
                 "error": "directory holds no recording (no .mcap, .bag, ROS2 bag directory or bag2csv _<topic>.csv)",
             })
-    for path in expand_paths(logs):
+    for path in expand_paths(tuple(logs)):
         try:
             results.append(recording_info(path, None if topic_map == "auto" else topic_map, cache, not no_cache))
         except SaError as exc:
@@ -175,10 +175,17 @@ def tf_cmd(
         return
     for r in rows:
         span = "static" if r["static"] else (
-            f"{r['samples']} samples over {(int(r['last_ns']) - int(r['first_ns'])) / 1e9:.1f} s")
-        if int(r["depth"]) == 0:
+            f"{r['samples']} samples over {(_int(r['last_ns']) - _int(r['first_ns'])) / 1e9:.1f} s")
+        if _int(r["depth"]) == 0:
             echo(clean(r["parent"], newlines=False))
-        echo(f"{'  ' * (int(r['depth']) + 1)}{clean(r['child'], newlines=False)}  ({span})")
+        echo(f"{'  ' * (_int(r['depth']) + 1)}{clean(r['child'], newlines=False)}  ({span})")
+
+
+def _int(value: object) -> int:
+    """An integer field of a `TransformBuffer.edges` row (a Python or numpy integer)."""
+    if not isinstance(value, SupportsInt):
+        raise TypeError(f"expected an integer, got {value!r}")
+    return int(value)
 
 
 @app.command("convert")
@@ -242,7 +249,7 @@ def export_cmd(
 
     set_verbosity(quiet, verbose)
     ex = executor_option(executor_kind, workers, scheduler)
-    n = len(expand_paths(logs))
+    n = len(expand_paths(tuple(logs)))
     bar, advance = progress_callback("Reading recordings", n)
     with bar:
         result = export(

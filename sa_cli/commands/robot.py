@@ -134,7 +134,7 @@ def _parse_offset(text: str | None) -> tuple[float, float, float] | None:
         raise ConfigError(f"--offset must be dx,dy,dz in metres, got {text!r}") from None
     if len(parts) != 3:
         raise ConfigError(f"--offset must be dx,dy,dz in metres, got {text!r}")
-    return parts  # type: ignore[return-value]
+    return parts
 
 
 @app.command("grasp")

@@ -25,6 +25,7 @@ from sa_cli.commands._common import (
     progress_callback,
     set_verbosity,
 )
+from sa_cli.commands.bmi import simulate_bmi
 from sa_cli.errors import ConfigError
 
 app = typer.Typer(no_args_is_help=True, help="Simulate a user study with synthetic participants.")
@@ -137,9 +138,4 @@ def trial(
         echo(str(out))
 
 
-try:  # the BMI helper provides `sa simulate bmi`
-    from sa_cli.commands.bmi import simulate_bmi  # type: ignore[attr-defined]
-except (ModuleNotFoundError, ImportError):
-    simulate_bmi = None
-if simulate_bmi is not None:
-    app.command("bmi")(simulate_bmi)
+app.command("bmi")(simulate_bmi)  # defined with the other BMI commands

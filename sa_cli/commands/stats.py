@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -134,12 +135,13 @@ def anova(
         for key, part in groups:
             key = key if isinstance(key, tuple) else (key,)
             # main effects per factor; with two factors also the interaction's simple effects both ways
-            tests = [(pairwise_ttests, w) for w in within_cols]
+            tests: list[tuple[Callable[..., pd.DataFrame], str | list[str]]] = [
+                (pairwise_ttests, w) for w in within_cols]
             if len(within_cols) == 2:
                 tests += [(simple_effects_ttests, within_cols), (simple_effects_ttests, within_cols[::-1])]
             for func, w in tests:
                 try:
-                    ph = func(part, dv, w, subject, padjust=posthoc)  # type: ignore[operator]
+                    ph = func(part, dv, w, subject, padjust=posthoc)
                 except StatsError as exc:
                     warn(f"post-hoc {dict(zip(by_cols, key, strict=True))}: {exc.message}")
                     continue

@@ -149,7 +149,7 @@ def replay_trial(
     n = trial.n_steps
     with Arm(arm_name, gravity=False) as arm:
         for g in range(trial.n_goals):
-            add_marker(arm.client, trial.goals[g, :3])
+            add_marker(arm.client, trial.goals[g, :3].tolist())
         if frames_dir is not None:  # a visual-only floor under the workspace, for the frames
             floor_z = min(0.0, float(trial.x[:, 2].min()) if n else 0.0) - 0.05
             vis = arm.client.createVisualShape(p.GEOM_BOX, halfExtents=[1.2, 1.2, 0.002],
@@ -476,14 +476,26 @@ def load_grasp_world(scene_path: str | Path, cfg: Any) -> tuple[Any, Mapping[str
             return GraspWorld.from_scene(scene), scene
         objects = [SceneObject(
             object_id=str(o["object_id"]), primitive=str(o["primitive"]), dims=tuple(map(float, o["dims"])),
-            position=tuple(map(float, o["position"])),
-            orientation=tuple(map(float, o.get("orientation", (0, 0, 0, 1)))), mass=float(o.get("mass", 0.2)),
+            position=_vec3(o["position"]),
+            orientation=_quat(o.get("orientation", (0, 0, 0, 1))), mass=float(o.get("mass", 0.2)),
         ) for o in scene["objects"]]
     except SchemaError as exc:
         raise SchemaError(exc.message, scene_path) from None
     except (KeyError, TypeError, ValueError) as exc:
         raise SchemaError(f"scene objects need object_id, primitive, dims, position ({exc})", scene_path) from None
     return GraspWorld.from_objects(objects, cfg, scene.get("table_height")), scene
+
+
+def _vec3(values: Any) -> tuple[float, float, float]:
+    """Three numbers of a scene JSON (ValueError when there are not three)."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
+
+
+def _quat(values: Any) -> tuple[float, float, float, float]:
+    """A quaternion (x, y, z, w) of a scene JSON (ValueError when there are not four numbers)."""
+    x, y, z, w = (float(v) for v in values)
+    return x, y, z, w
 
 
 def parse_grasps(data: Any, world: Any, path: str | Path | None = None, best_only: bool = False) -> list[Any]:
@@ -713,8 +725,8 @@ def run_counterfactual_logs(
         raise SimulationError("no trial with goals, an intended goal and at least 2 steps", str(paths[0]))
     table = read_betas(betas_path) if betas_path is not None else None
     betas, warns = betas_for(usable, table, cfg.inference.rbii.beta)
-    results = run_counterfactual(usable, cfg, betas=betas)
-    summary = summarize_counterfactual(results)
+    results = run_counterfactual(usable, cfg, betas=betas.tolist())
+    summary: dict[str, Any] = dict(summarize_counterfactual(results))
     rows = [{k: v for k, v in asdict(r).items() if k not in ("x", "alpha")} | {
         "completion_change_s": r.completion_change_s} for r in results]
     summary.update(failures=[list(f) for f in failures], skipped_trials=skipped, warnings=warns)

@@ -306,8 +306,10 @@ def read_session(args: tuple[Study, Session, dict | None, dict | None]) -> Sessi
         return res
     res.problems += problems
     by_trial = {w.trial: f for w, f in zip(windows, factors, strict=True)}
-    for r in rows:
-        w: Window = r.pop("_window")
+    for metric_row in rows:
+        r: dict[str, object] = dict(metric_row)  # the metric values and "_window" (typed float by `evaluate`)
+        w = r.pop("_window")
+        assert isinstance(w, Window)
         fac = by_trial[w.trial]
         if fac is None:
             continue
