@@ -16,16 +16,17 @@ from sa_cli.algorithms import bmi
 from sa_cli.errors import SchemaError
 from sa_cli.outputs import check_writable, run_directory, write_json, write_manifest, write_table
 from sa_cli.parallel import ExecutorConfig, map_ordered
+from sa_cli.replay import expand_paths, load_many, load_trials, write_trials
 from sa_cli.replay.trial import Trial
+from sa_cli.report import bmi as bmi_report
 from sa_cli.safe_names import safe_component
+from sa_cli.sim import bmi as sim_bmi
 
 BMI_RATE_HZ = 50.0
 
 
 # -- simulation ------------------------------------------------------------------------------------
 def _simulate_one(args: tuple[Any, Any, Any, Any]) -> tuple[Trial, list[Trial], list[dict[str, object]]]:
-    from sa_cli.sim import bmi as sim_bmi
-
     participant, design, layout, cfg = args
     return sim_bmi.simulate_participant(participant, design, layout, cfg)
 
@@ -55,9 +56,6 @@ def simulate_bmi_study(
     Returns:
         A summary: participants, trials, and the share of trials switched over the target bowl.
     """
-    from sa_cli.replay import write_trials
-    from sa_cli.sim import bmi as sim_bmi
-
     out = Path(out)
     design = sim_bmi.BmiStudyDesign()
     if participants is not None:
@@ -122,8 +120,6 @@ def calibrate_log(path: str | Path, cfg: bmi.BmiConfig | None = None, rate: floa
     Raises:
         LogFormatError / SchemaError: unreadable recording or no calibration data.
     """
-    from sa_cli.replay import load_trials
-
     return calibration_from_trials(load_trials(path, rate=rate), cfg or bmi.BmiConfig(), str(path))
 
 
@@ -235,8 +231,6 @@ def analyze_bmi(
     Returns:
         A summary dict (also written as `OUT/summary.json`), with `failures` listing unreadable files.
     """
-    from sa_cli.replay import expand_paths, load_many
-
     cfg = cfg or bmi.BmiConfig()
     out = Path(out)
     check_writable(out, force)  # refuse before loading; run_directory checks again before publishing
@@ -272,8 +266,6 @@ def analyze_bmi(
         write_table(groups, tmp / "bmi_groups.csv", force=True)
         figure_paths: list[str] = []
         if figures:
-            from sa_cli.report import bmi as bmi_report
-
             bowls = _bowl_positions(trials)
             written = bmi_report.write_bmi_figures(table, people, bowls, tmp / "figures", True)
             figure_paths = [str(out / Path(p).relative_to(tmp)) for p in written]

@@ -24,8 +24,16 @@ from typing import Any
 
 import pandas as pd
 
+from sa_cli.algorithms.inference import InferenceConfig
 from sa_cli.outputs import build_manifest, check_writable, write_json, write_manifest, write_table
 from sa_cli.parallel import ExecutorConfig
+from sa_cli.pipelines.findings import claim_summary
+from sa_cli.pipelines.fit_beta import compare_test_record, fit_beta_trials, output_paths
+from sa_cli.pipelines.replay import betas_for, read_betas, write_run
+from sa_cli.pipelines.summarize import summarize_run
+from sa_cli.replay import expand_paths, load_many
+from sa_cli.report.html import build_report
+from sa_cli.sim.study import allocate_subjects, default_workers, load_design, simulate_study
 
 #: A progress reporter: ``stage(description, total)`` is a context manager yielding ``advance(n=1)``.
 StageFn = Callable[[str, int], contextlib.AbstractContextManager[Callable[..., Any]]]
@@ -81,14 +89,6 @@ def run_demo(
         OutputExistsError: outputs exist and not ``force``.
         SaError: any stage failed on its inputs.
     """
-    from sa_cli.algorithms.inference import InferenceConfig
-    from sa_cli.pipelines.fit_beta import compare_test_record, fit_beta_trials, output_paths
-    from sa_cli.pipelines.replay import betas_for, read_betas, write_run
-    from sa_cli.pipelines.summarize import summarize_run
-    from sa_cli.replay import expand_paths, load_many
-    from sa_cli.report.html import build_report
-    from sa_cli.sim.study import allocate_subjects, default_workers, load_design, simulate_study
-
     out = Path(out)
     stage = stage or _quiet_stage
     cfg = InferenceConfig()
@@ -186,8 +186,6 @@ def summary_lines(findings: pd.DataFrame, n_subjects: int, n_trials: int, second
     Returns:
         Five strings.
     """
-    from sa_cli.pipelines.findings import claim_summary
-
     cs = claim_summary(findings)
     n_rep = int((cs["status"] == "reproduced").sum())
     n_tested = int((cs["status"] != "not tested").sum())

@@ -12,7 +12,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from sa_cli.errors import StatsError
-from sa_cli.outputs import atomic_path
+from sa_cli.report.figures import save_figure
 
 
 def plot_beta_curves(
@@ -29,7 +29,7 @@ def plot_beta_curves(
         curves: columns subject, beta, logloss (``betas_curves.csv``).
         betas: optional ``betas.csv`` table (subject, beta, logloss[, at_bound]): β* drawn as a dot
             (hollow when at a bound of the grid).
-        path: also save the figure there (format from the suffix, written atomically).
+        path: also save the figure there (format from the suffix, PNG without one; `figures.save_figure`).
         force: overwrite `path`.
         title: the axes title.
 
@@ -64,8 +64,8 @@ def plot_beta_curves(
     if len(subjects) <= 12:
         ax.legend(fontsize="small", ncols=2 if len(subjects) > 6 else 1, title="subject")
     if path is not None:
-        with atomic_path(path, force) as tmp:
-            fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png", dpi=150)
+        p = Path(path)
+        save_figure(fig, p.parent, p.stem, force, formats=(p.suffix.lstrip(".") or "png",), dpi=150)
     return fig
 
 

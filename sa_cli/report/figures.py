@@ -54,8 +54,9 @@ def _order(values: Sequence[str], order: Sequence[str]) -> list[str]:
 
 
 def save_figure(fig: Figure, out_dir: str | Path, name: str, force: bool = False,
-                formats: Sequence[str] = ("png", "svg")) -> list[Path]:
-    """Write ``name.png`` (120 dpi) and ``name.svg`` into ``out_dir`` atomically (byte-reproducible).
+                formats: Sequence[str] = ("png", "svg"), dpi: int = 120) -> list[Path]:
+    """Write ``name.png`` (120 dpi) and ``name.svg`` into ``out_dir`` atomically (byte-reproducible): the one
+    figure writer of the package.
 
     Args:
         fig: the figure.
@@ -63,6 +64,7 @@ def save_figure(fig: Figure, out_dir: str | Path, name: str, force: bool = False
         name: file stem.
         force: overwrite existing files.
         formats: the formats written (default PNG and SVG).
+        dpi: resolution of the raster formats.
 
     Returns:
         The paths, in the order of ``formats``.
@@ -77,7 +79,7 @@ def save_figure(fig: Figure, out_dir: str | Path, name: str, force: bool = False
         path = Path(out_dir) / f"{name}.{ext}"
         # fixed SVG ids and no date: the same data give byte-identical files
         with atomic_path(path, force) as tmp, matplotlib.rc_context({"svg.hashsalt": "sa-report"}):
-            fig.savefig(tmp, format=ext, dpi=120, metadata={"Date": None} if ext == "svg" else None)
+            fig.savefig(tmp, format=ext, dpi=dpi, metadata={"Date": None} if ext == "svg" else None)
         out.append(path)
     return out
 

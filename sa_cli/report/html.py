@@ -23,8 +23,12 @@ from sa_cli.errors import SaError, SchemaError
 from sa_cli.outputs import check_writable, require_complete, write_text
 from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.report import figures as F
+from sa_cli.report.beta_curves import plot_beta_curves
+from sa_cli.report.results import figure_jobs, metric_section, render
 from sa_cli.report.rundir import has_examples, input_table, own_other_columns, pick_example_ids, read_example
-from sa_cli.stats.metrics import CONFIDENCE_THRESHOLD
+from sa_cli.stats.metrics import BETA_STAGE, CONFIDENCE_THRESHOLD, assistance_label, inference_mask
+from sa_cli.study.analysis import analyze_table
+from sa_cli.study.spec import DesignSpec, TestsSpec
 
 #: Figure stem → caption.
 CAPTIONS = {
@@ -233,11 +237,6 @@ def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame |
     tests as RUN/stats) and formatted by :mod:`sa_cli.report.results` (as `sa study analyze`'s report). With
     ``fig_dir``, each scenario's within-subject figure (a box per level, every subject's means joined, n under
     each box; the figure of `sa study analyze`) is drawn there as ``results_<factor>_<scenario>.png``."""
-    from sa_cli.report.results import figure_jobs, metric_section, render
-    from sa_cli.stats.metrics import BETA_STAGE, assistance_label, inference_mask
-    from sa_cli.study.analysis import analyze_table
-    from sa_cli.study.spec import DesignSpec, TestsSpec
-
     summary: dict = {}
     if (run / "stats" / "summary.json").exists():
         try:
@@ -318,8 +317,6 @@ def _find_likert(run: Path) -> pd.DataFrame | None:
     path = input_table(run, "likert")
     if path is None:
         return None
-    from sa_cli.stats.metrics import assistance_label
-
     lk = pd.read_csv(path)
     lk["assistance"] = assistance_label(lk.get("stage", pd.Series("", index=lk.index)), lk["assistance"])
     return lk
@@ -327,8 +324,6 @@ def _find_likert(run: Path) -> pd.DataFrame | None:
 
 def _beta_curves_task(run: Path) -> tuple[Callable[..., object], pd.DataFrame, pd.DataFrame | None] | None:
     """The fit-beta helper's log-loss-over-β figure (`sa_cli.report.beta_curves`) and its tables in RUN, if any."""
-    from sa_cli.report.beta_curves import plot_beta_curves
-
     table = input_table(run, "betas_curves")
     if table is None:
         return None
