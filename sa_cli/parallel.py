@@ -18,9 +18,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Protocol, TypeVar
 
 from sa_cli.errors import ConfigError
+
+if TYPE_CHECKING:
+    from multiprocessing.context import BaseContext
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -91,7 +94,7 @@ def map_ordered(
     ex: ExecutorConfig | None = None,
     *,
     on_done: Progress | None = None,
-    mp_context: Any = None,
+    mp_context: BaseContext | None = None,
 ) -> list[R]:
     """``[func(item) for item in items]``, run by `ex`, results in item order.
 
