@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol, TypeVar, overload
 
 import numpy as np
 
@@ -48,19 +49,20 @@ from sa_cli.algorithms.inference.config import (
 from sa_cli.algorithms.interfaces import project
 from sa_cli.algorithms.policy import PolicyConfig, autonomy_commands
 from sa_cli.algorithms.rotations import quat_from_rotvec, quat_multiply, rotation_vector
+from sa_cli.data import BoolArray, FloatArray, IntArray
 from sa_cli.errors import ConfigError
 
 _CHUNK = 64  # time steps per vectorised block of the observation functions (bounds memory)
 
 
-def _unit_quat(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _unit_quat(q: FloatArray) -> tuple[FloatArray, BoolArray]:
     """(q/‖q‖, known) where known = ‖q‖ > 1e-9 (a zero quaternion means "orientation unknown")."""
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     known = n[..., 0] > 1e-9
     return q / np.where(n > 1e-9, n, 1.0), known
 
 
-def _cosine(u: np.ndarray, v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+def _cosine(u: FloatArray, v: FloatArray, eps: float = 1e-12) -> FloatArray:
     """cos∠(u, v) along the last axis; 0 where either vector is ~0."""
     nu = np.linalg.norm(u, axis=-1)
     nv = np.linalg.norm(v, axis=-1)
@@ -69,17 +71,39 @@ def _cosine(u: np.ndarray, v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     return np.where(ok, np.clip(dot / np.where(ok, nu * nv, 1.0), -1.0, 1.0), 0.0)
 
 
-def _over_time(fn, batch: TrialBatch, *extra_per_step: np.ndarray):  # noqa: ANN001, ANN202
-    """Evaluate fn(x, q, u_h, dof_mask, *extra) on (B, c, ...) chunks of the batch's time axis."""
+_X = TypeVar("_X", FloatArray, BoolArray, IntArray)
+_Y = TypeVar("_Y", FloatArray, BoolArray, IntArray)
+_R_co = TypeVar("_R_co", covariant=True)
+
+
+class _ChunkFn(Protocol[_R_co]):
+    """A function of a chunk of steps: fn(x, q, u_h, dof_mask, *extra) (extra: per-step masks)."""
+
+    def __call__(self, x: FloatArray, q: FloatArray, u_h: FloatArray, dof_mask: BoolArray, /,
+                 *extra: BoolArray) -> _R_co: ...
+
+
+@overload
+def _over_time(fn: _ChunkFn[tuple[_X, _Y]], batch: TrialBatch, *extra_per_step: BoolArray) -> tuple[_X, _Y]: ...
+
+
+@overload
+def _over_time(fn: _ChunkFn[_X], batch: TrialBatch, *extra_per_step: BoolArray) -> _X: ...
+
+
+def _over_time(fn: _ChunkFn[object], batch: TrialBatch, *extra_per_step: BoolArray) -> object:
+    """Evaluate fn(x, q, u_h, dof_mask, *extra) on (B, c, ...) chunks of the batch's time axis; its array, or
+    tuple of arrays, concatenated over the chunks."""
     t_len = batch.n_steps_max
-    outs: list = []
+    outs: list[object] = []
     for s in range(0, max(t_len, 1), _CHUNK):
         e = min(s + _CHUNK, t_len)
         outs.append(fn(batch.x[:, s:e], batch.q[:, s:e], batch.u_h[:, s:e], batch.dof_mask[:, s:e],
                        *(a[:, s:e] for a in extra_per_step)))
-    if isinstance(outs[0], tuple):
-        return tuple(np.concatenate([o[i] for o in outs], axis=1) for i in range(len(outs[0])))
-    return np.concatenate(outs, axis=1)
+    tuples = [o for o in outs if isinstance(o, tuple)]
+    if tuples:
+        return tuple(np.concatenate([o[i] for o in tuples], axis=1) for i in range(len(tuples[0])))
+    return np.concatenate([o for o in outs if isinstance(o, np.ndarray)], axis=1)
 
 
 # ==============================================================================================
@@ -87,7 +111,7 @@ def _over_time(fn, batch: TrialBatch, *extra_per_step: np.ndarray):  # noqa: ANN
 # ==============================================================================================
 
 
-def huber_value(d: np.ndarray, linear: float, switch: float, constant: float) -> np.ndarray:
+def huber_value(d: FloatArray, linear: float, switch: float, constant: float) -> FloatArray:
     """Huber cost-to-go V(d) of the released ``HuberAssistancePolicy`` (Javdani et al. 2015, §V-A).
 
     V(d) = ½(L/δ)·d² + c·d for d ≤ δ, and (L + c)·d − L·δ/2 beyond (continuous, C¹ at δ).
@@ -101,20 +125,21 @@ def huber_value(d: np.ndarray, linear: float, switch: float, constant: float) ->
     return np.where(d <= switch, quad, lin)
 
 
-def huber_step_cost(d: np.ndarray, linear: float, switch: float, constant: float, dt: float) -> np.ndarray:
+def huber_step_cost(d: FloatArray, linear: float, switch: float, constant: float, dt: float) -> FloatArray:
     """Cost of applying a command for Δt at distance d: Δt·V'(d) = Δt·((L/δ)·d + c) for d ≤ δ, Δt·(L + c) beyond."""
     return dt * np.where(d <= switch, (linear / switch) * d + constant, linear + constant)
 
 
-def quaternion_distance(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+def quaternion_distance(q_a: FloatArray, q_b: FloatArray) -> FloatArray:
     """Rotation angle in [0, π] between quaternions (x, y, z, w): the length of the shortest rotation
     taking q_a to q_b (`policy.rotation_vector`, the autonomy's own orientation error)."""
-    return np.linalg.norm(rotation_vector(q_a, q_b), axis=-1)
+    angle: FloatArray = np.linalg.norm(rotation_vector(q_a, q_b), axis=-1)
+    return angle
 
 
 def javdani_advantage(
-    x: np.ndarray, q: np.ndarray, u_h: np.ndarray, goals: np.ndarray, jcfg: JavdaniConfig
-) -> np.ndarray:
+    x: FloatArray, q: FloatArray, u_h: FloatArray, goals: FloatArray, jcfg: JavdaniConfig
+) -> FloatArray:
     """Q_g(x, u_h) − V_g(x) of every goal (Javdani et al. 2015, eq. 3 with the Huber cost of §V-A).
 
     Q_g(x, u) = cost(x) + V_g(x'), x' = x after applying u for Δt (`action_time_s`): translation
@@ -148,7 +173,7 @@ def javdani_advantage(
     return adv
 
 
-def cap_top_probability(log_b: np.ndarray, goal_mask: np.ndarray, cap: float) -> np.ndarray:
+def cap_top_probability(log_b: FloatArray, goal_mask: BoolArray, cap: float) -> FloatArray:
     """The released ``GoalPredictor.clip_prob``: if the top probability exceeds `cap`, set it to `cap` and
     add the excess in equal parts to every other valid goal (p ← p + excess/(n − 1)). No-op with < 2 goals.
 
@@ -176,8 +201,8 @@ def cap_top_probability(log_b: np.ndarray, goal_mask: np.ndarray, cap: float) ->
 
 
 def javdani_update(
-    log_b: np.ndarray, advantage: np.ndarray, goal_mask: np.ndarray, scale: float, cap: float
-) -> np.ndarray:
+    log_b: FloatArray, advantage: FloatArray, goal_mask: BoolArray, scale: float, cap: float
+) -> FloatArray:
     """One step of the predictor: log b(g) −= s·(Q_g − V_g), normalise, cap the top at `cap` (eq. 3, clip_prob).
 
     Args:
@@ -190,8 +215,8 @@ def javdani_update(
     return cap_top_probability(log_normalize(log_b - scale * advantage, goal_mask), goal_mask, cap)
 
 
-def _javdani_obs(x: np.ndarray, q: np.ndarray, u_h: np.ndarray, goals: np.ndarray, jcfg: JavdaniConfig,
-                 has_input: np.ndarray) -> np.ndarray:
+def _javdani_obs(x: FloatArray, q: FloatArray, u_h: FloatArray, goals: FloatArray, jcfg: JavdaniConfig,
+                 has_input: BoolArray) -> FloatArray:
     """Q − V, zeroed where the step carries no update (no input and `update_without_input` off)."""
     adv = javdani_advantage(x, q, u_h, goals, jcfg)
     return adv if jcfg.update_without_input else np.where(has_input[..., None], adv, 0.0)
@@ -201,11 +226,11 @@ def _javdani_obs(x: np.ndarray, q: np.ndarray, u_h: np.ndarray, goals: np.ndarra
 class JavdaniStepper:
     """Per-step ``javdani`` estimator over B trials (drives `javdani_update`)."""
 
-    goals: np.ndarray
-    goal_mask: np.ndarray
+    goals: FloatArray
+    goal_mask: BoolArray
     cfg: JavdaniConfig
     deadband: float
-    log_b: np.ndarray = field(init=False)
+    log_b: FloatArray = field(init=False)
 
     def __post_init__(self) -> None:
         self.log_b = uniform_log(self.goal_mask)
@@ -226,7 +251,7 @@ class Javdani:
     probabilistic = True
 
     def start(
-        self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams
+        self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams
     ) -> JavdaniStepper:
         """A per-step estimator."""
         return JavdaniStepper(np.asarray(goals, float), np.asarray(goal_mask, bool), cfg.javdani, cfg.rbii.deadband)
@@ -235,7 +260,7 @@ class Javdani:
         """Q − V for all steps at once, then the update loop over time."""
         jcfg = cfg.javdani
         has = np.linalg.norm(batch.u_h, axis=-1) > cfg.rbii.deadband
-        adv = _over_time(lambda x, q, u, _m, h: _javdani_obs(x, q, u, batch.goals[:, None], jcfg, h), batch, has)
+        adv = _over_time(lambda x, q, u, _m, *h: _javdani_obs(x, q, u, batch.goals[:, None], jcfg, h[0]), batch, has)
         log_b = uniform_log(batch.goal_mask)
         out = np.full(adv.shape, -np.inf)
         for k in range(batch.n_steps_max):
@@ -251,15 +276,15 @@ class Javdani:
 
 
 def dft_features(
-    x: np.ndarray,
-    q: np.ndarray,
-    u_h: np.ndarray,
-    dof_mask: np.ndarray,
-    goals: np.ndarray,
-    goal_mask: np.ndarray,
+    x: FloatArray,
+    q: FloatArray,
+    u_h: FloatArray,
+    dof_mask: BoolArray,
+    goals: FloatArray,
+    goal_mask: BoolArray,
     dcfg: DftConfig,
     pcfg: PolicyConfig,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
     """The per-goal features of the DFT's confidence c and whether the step has input.
 
     directedness(g) = cos∠(v_h, x_g − x) (translation part of u_h); agreement(g) = cos∠(u_h, u_r^g)
@@ -286,16 +311,16 @@ def dft_features(
 
 
 def dft_confidence(
-    directedness: np.ndarray, agreement: np.ndarray, proximity: np.ndarray, dcfg: DftConfig
-) -> np.ndarray:
+    directedness: FloatArray, agreement: FloatArray, proximity: FloatArray, dcfg: DftConfig
+) -> FloatArray:
     """c(g) = w_dir·directedness + w_agr·agreement + w_prox·proximity (the DFT's input, before σ)."""
     return (dcfg.weight_directedness * directedness + dcfg.weight_agreement * agreement
             + dcfg.weight_proximity * proximity)
 
 
 def dft_update(
-    p: np.ndarray, confidence: np.ndarray, has_input: np.ndarray, goal_mask: np.ndarray, dt: float, dcfg: DftConfig
-) -> np.ndarray:
+    p: FloatArray, confidence: FloatArray, has_input: BoolArray, goal_mask: BoolArray, dt: float, dcfg: DftConfig
+) -> FloatArray:
     """One forward-Euler step of the dynamic field Ṗ = −P/τ + h/τ + Λ(σ(c) − ½) (Gopinath et al. 2017, eq. 1).
 
     τ = `tau_active_s` at steps with input, `tau_idle_s` otherwise; h = 1/n (uniform resting level);
@@ -319,17 +344,18 @@ def dft_update(
     return np.where(total > 0, new / np.where(total > 0, total, 1.0), np.where(goal_mask, h, 0.0))
 
 
-def _dft_obs(x: np.ndarray, q: np.ndarray, u_h: np.ndarray, dof_mask: np.ndarray, goals: np.ndarray,
-             goal_mask: np.ndarray, cfg: InferenceConfig) -> tuple[np.ndarray, np.ndarray]:
+def _dft_obs(x: FloatArray, q: FloatArray, u_h: FloatArray, dof_mask: BoolArray, goals: FloatArray,
+             goal_mask: BoolArray, cfg: InferenceConfig) -> tuple[FloatArray, BoolArray]:
     directed, agree, prox, has = dft_features(x, q, u_h, dof_mask, goals, goal_mask, cfg.dft, cfg.policy)
     return dft_confidence(directed, agree, prox, cfg.dft), has
 
 
-def _uniform(goal_mask: np.ndarray) -> np.ndarray:
-    return goal_mask / np.maximum(goal_mask.sum(axis=-1, keepdims=True), 1)
+def _uniform(goal_mask: BoolArray) -> FloatArray:
+    uniform: FloatArray = goal_mask / np.maximum(goal_mask.sum(axis=-1, keepdims=True), 1)
+    return uniform
 
 
-def _log(p: np.ndarray) -> np.ndarray:
+def _log(p: FloatArray) -> FloatArray:
     with np.errstate(divide="ignore"):
         return np.log(p)
 
@@ -338,10 +364,10 @@ def _log(p: np.ndarray) -> np.ndarray:
 class DftStepper:
     """Per-step ``dft`` estimator over B trials (drives `dft_update` at dt = 1/rate)."""
 
-    goals: np.ndarray
-    goal_mask: np.ndarray
+    goals: FloatArray
+    goal_mask: BoolArray
     cfg: InferenceConfig
-    p: np.ndarray = field(init=False)
+    p: FloatArray = field(init=False)
 
     def __post_init__(self) -> None:
         self.p = _uniform(self.goal_mask)
@@ -361,7 +387,7 @@ class Dft:
     probabilistic = True
 
     def start(
-        self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams
+        self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams
     ) -> DftStepper:
         """A per-step estimator."""
         return DftStepper(np.asarray(goals, float), np.asarray(goal_mask, bool), cfg)
@@ -369,7 +395,7 @@ class Dft:
     def run(self, batch: TrialBatch, cfg: InferenceConfig, params: MethodParams) -> MethodResult:
         """Confidence features for all steps at once, then the field integrated over time."""
         goals, gmask = batch.goals[:, None], batch.goal_mask[:, None]
-        conf, has = _over_time(lambda x, q, u, m: _dft_obs(x, q, u, m, goals, gmask, cfg), batch)
+        conf, has = _over_time(lambda x, q, u, m, *_: _dft_obs(x, q, u, m, goals, gmask, cfg), batch)
         p = _uniform(batch.goal_mask)
         out = np.zeros(conf.shape)
         dt = 1.0 / cfg.rate
@@ -391,12 +417,12 @@ MODE_KEYS = 7
 """Mode order used to tell "next" from "previous" mode: lowest active twist DoF (0–5), 6 for none."""
 
 
-def noisy_identity(noise: float, n: int = len(ARGALL_COMMANDS)) -> np.ndarray:
+def noisy_identity(noise: float, n: int = len(ARGALL_COMMANDS)) -> FloatArray:
     """(1 − ε)·I + ε/n: the source's default tables (rows sum to 1)."""
     return (1.0 - noise) * np.eye(n) + noise / n
 
 
-def confusion_table(cfg: ArgallBayesConfig) -> np.ndarray:
+def confusion_table(cfg: ArgallBayesConfig) -> FloatArray:
     """p(φ_m | φ) (4, 4), rows intended, columns measured (order `ARGALL_COMMANDS`): the configured
     table or (1 − ε_m)I + ε_m/4."""
     if cfg.confusion:
@@ -406,7 +432,7 @@ def confusion_table(cfg: ArgallBayesConfig) -> np.ndarray:
 
 def confusion_from_prompts(
     intended: Sequence[str], measured: Sequence[str], smoothing: float = 1.0
-) -> np.ndarray:
+) -> FloatArray:
     """Estimate a subject's p(φ_m | φ) from a prompted calibration session (the source's p_phm_given_phi).
 
     Counts of (prompted φ, registered φ_m) pairs over the four commands, plus `smoothing` per cell
@@ -437,17 +463,18 @@ def confusion_from_prompts(
     rows = counts.sum(axis=1, keepdims=True)
     if np.any(rows == 0):
         raise ConfigError("confusion_from_prompts: a prompted command has no registered samples (use smoothing > 0)")
-    return counts / rows
+    table: FloatArray = counts / rows
+    return table
 
 
-def _mode_key(dof_mask: np.ndarray) -> np.ndarray:
+def _mode_key(dof_mask: BoolArray) -> IntArray:
     """Lowest active twist DoF index (6 when the mode has none, e.g. the gripper mode)."""
     return np.where(dof_mask.any(axis=-1), np.argmax(dof_mask, axis=-1), MODE_KEYS - 1)
 
 
 def argall_measured_command(
-    u_h: np.ndarray, dof_mask: np.ndarray, prev_dof_mask: np.ndarray, has_prev: np.ndarray, deadband: float
-) -> tuple[np.ndarray, np.ndarray]:
+    u_h: FloatArray, dof_mask: BoolArray, prev_dof_mask: BoolArray, has_prev: BoolArray, deadband: float
+) -> tuple[IntArray, IntArray]:
     """The interface-level command φ_m the interface registered at each step, and its axis.
 
     A mode change since the previous step is a hard command: "next mode" (hard sip, as `sa`'s simulator
@@ -475,8 +502,8 @@ def argall_measured_command(
 
 
 def argall_action_probabilities(
-    u_r: np.ndarray, axis: np.ndarray, mode_mask: np.ndarray, beta: float
-) -> np.ndarray:
+    u_r: FloatArray, axis: IntArray, mode_mask: BoolArray, beta: float
+) -> FloatArray:
     """p(a | s, g) over the task-level actions (move +, move −, next mode, previous mode) (choice).
 
     softmax_a(β·U(a, g)) with U(move ±) = ±u_r^g[axis]/‖u_r^g‖ (how much of the way to g a move along
@@ -502,8 +529,8 @@ def argall_action_probabilities(
 
 
 def argall_command_likelihood(
-    p_action: np.ndarray, command: np.ndarray, action_to_measured: np.ndarray
-) -> np.ndarray:
+    p_action: FloatArray, command: IntArray, action_to_measured: FloatArray
+) -> FloatArray:
     """p(φ_m | s, g) = Σ_a Σ_φ p(φ_m | φ) p(φ | a) p(a | s, g) (Gopinath et al. 2021, eq. 2–3).
 
     Args:
@@ -522,14 +549,14 @@ def argall_command_likelihood(
     return np.where((command >= 0)[..., None], lik, 1.0)
 
 
-def action_to_measured(intended_given_action: np.ndarray, confusion: np.ndarray) -> np.ndarray:
+def action_to_measured(intended_given_action: FloatArray, confusion: FloatArray) -> FloatArray:
     """M = p(φ | a) @ p(φ_m | φ): the probability that action a ends up registered as φ_m (rows a)."""
     return intended_given_action @ confusion
 
 
 def argall_update(
-    log_b: np.ndarray, likelihood: np.ndarray, registered: np.ndarray, goal_mask: np.ndarray
-) -> np.ndarray:
+    log_b: FloatArray, likelihood: FloatArray, registered: BoolArray, goal_mask: BoolArray
+) -> FloatArray:
     """b(g) ∝ b(g)·p(φ_m | s, g) at steps with a registered command; unchanged otherwise (log space)."""
     with np.errstate(divide="ignore"):
         new = log_normalize(log_b + np.log(likelihood), goal_mask)
@@ -537,8 +564,8 @@ def argall_update(
 
 
 def argall_decay(
-    log_b: np.ndarray, idle_steps: np.ndarray, goal_mask: np.ndarray, cfg: ArgallBayesConfig
-) -> np.ndarray:
+    log_b: FloatArray, idle_steps: IntArray, goal_mask: BoolArray, cfg: ArgallBayesConfig
+) -> FloatArray:
     """The source node's idle decay: after `decay_delay_steps` idle steps, b ← (1 − λ)b + λ·uniform with
     λ = 1 − exp(−rate·min(n, max)), n the idle steps past the delay (0 at the first decayed step)."""
     n = idle_steps - cfg.decay_delay_steps - 1
@@ -548,10 +575,10 @@ def argall_decay(
 
 
 def _argall_obs(
-    x: np.ndarray, q: np.ndarray, u_h: np.ndarray, dof_mask: np.ndarray, prev_mask: np.ndarray,
-    has_prev: np.ndarray, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig,
-    to_measured: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+    x: FloatArray, q: FloatArray, u_h: FloatArray, dof_mask: BoolArray, prev_mask: BoolArray,
+    has_prev: BoolArray, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig,
+    to_measured: FloatArray,
+) -> tuple[FloatArray, IntArray]:
     """(likelihood (..., G), command (...,)) of the steps; hard commands use the previous mode's DoFs.
 
     `to_measured` is M = p(φ | a) @ p(φ_m | φ) (`action_to_measured`), broadcasting against the steps.
@@ -565,7 +592,7 @@ def _argall_obs(
     return lik, command
 
 
-def _per_trial_confusion(cfg: ArgallBayesConfig, confusion: np.ndarray | None, b: int) -> np.ndarray:
+def _per_trial_confusion(cfg: ArgallBayesConfig, confusion: FloatArray | None, b: int) -> FloatArray:
     if confusion is None:
         return np.broadcast_to(confusion_table(cfg), (b, 4, 4))
     table = np.asarray(confusion, dtype=float)
@@ -582,14 +609,14 @@ def _per_trial_confusion(cfg: ArgallBayesConfig, confusion: np.ndarray | None, b
 class ArgallStepper:
     """Per-step ``argall-bayes`` estimator over B trials (drives `argall_update`)."""
 
-    goals: np.ndarray
-    goal_mask: np.ndarray
+    goals: FloatArray
+    goal_mask: BoolArray
     cfg: InferenceConfig
-    confusion: np.ndarray  # (B, 4, 4) p(φ_m | φ) per trial
-    log_b: np.ndarray = field(init=False)
-    prev_mask: np.ndarray = field(init=False)
-    started: np.ndarray = field(init=False)
-    idle: np.ndarray = field(init=False)
+    confusion: FloatArray  # (B, 4, 4) p(φ_m | φ) per trial
+    log_b: FloatArray = field(init=False)
+    prev_mask: BoolArray = field(init=False)
+    started: BoolArray = field(init=False)
+    idle: IntArray = field(init=False)
 
     def __post_init__(self) -> None:
         b = self.goal_mask.shape[0]
@@ -612,9 +639,9 @@ class ArgallStepper:
 
 
 def _argall_advance(
-    log_b: np.ndarray, idle: np.ndarray, lik: np.ndarray, command: np.ndarray, active: np.ndarray,
-    goal_mask: np.ndarray, acfg: ArgallBayesConfig,
-) -> tuple[np.ndarray, np.ndarray]:
+    log_b: FloatArray, idle: IntArray, lik: FloatArray, command: IntArray, active: BoolArray,
+    goal_mask: BoolArray, acfg: ArgallBayesConfig,
+) -> tuple[FloatArray, IntArray]:
     """One step of the recursion for B rows: update at registered commands, hold or decay otherwise."""
     registered = command >= 0
     new = argall_update(log_b, lik, registered, goal_mask)
@@ -631,7 +658,7 @@ class ArgallBayes:
     probabilistic = True
 
     def start(
-        self, goals: np.ndarray, goal_mask: np.ndarray, cfg: InferenceConfig, params: MethodParams
+        self, goals: FloatArray, goal_mask: BoolArray, cfg: InferenceConfig, params: MethodParams
     ) -> ArgallStepper:
         """A per-step estimator; ``params.confusion`` (4, 4) or (B, 4, 4) per-trial p(φ_m | φ) (default: the
         config's)."""
@@ -655,7 +682,7 @@ class ArgallBayes:
         goals, gmask = batch.goals[:, None], batch.goal_mask[:, None]
         to_measured = action_to_measured(noisy_identity(cfg.argall.intended_noise), table)[:, None]  # (B, 1, 4, 4)
         lik, command = _over_time(
-            lambda x, q, u, m, pm, hp: _argall_obs(x, q, u, m, pm, hp, goals, gmask, cfg, to_measured),
+            lambda x, q, u, m, *e: _argall_obs(x, q, u, m, e[0], e[1], goals, gmask, cfg, to_measured),
             batch, prev, has_prev,
         )
         log_b = uniform_log(batch.goal_mask)
