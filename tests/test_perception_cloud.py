@@ -71,12 +71,13 @@ def test_voxel_downsample_matches_naive_loop() -> None:
 def test_normals_plane_and_sphere() -> None:
     rng = np.random.default_rng(2)
     plane = np.column_stack([rng.uniform(-1, 1, (400, 2)), np.zeros(400)])
-    n, curv = estimate_normals(plane, 0.3, viewpoint=np.array([0, 0, 5.0]))
+    # one estimator (PCL's NormalEstimation, surface.estimate_normals): the radius is a keyword
+    n, curv = estimate_normals(plane, radius=0.3, viewpoint=(0, 0, 5.0))
     np.testing.assert_allclose(n, np.tile([0, 0, 1.0], (400, 1)), atol=1e-9)
     assert np.nanmax(curv) < 1e-12
     d = rng.normal(size=(2000, 3))
     sphere = d / np.linalg.norm(d, axis=1, keepdims=True)
-    n, _ = estimate_normals(sphere, 0.25, viewpoint=np.zeros(3))
+    n, _ = estimate_normals(sphere, radius=0.25, viewpoint=(0, 0, 0))
     cos = np.abs(np.einsum("ij,ij->i", n, sphere))
     assert np.nanmin(cos) > 0.98
     assert np.all(np.einsum("ij,ij->i", n, sphere) < 0)  # flipped toward the centre viewpoint

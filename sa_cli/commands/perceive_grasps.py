@@ -276,12 +276,9 @@ def score_trials(
     """Similarity of detected grasps to recorded human grasps (Table 5.7): δR, δP, δY (deg), δT (cm), mean ± SE.
 
     Each trial's final end-effector pose is compared with the nearest detected grasp (docs/grasping.md).
-
-    Example: sa simulate trial one.mcap --task task3 --goal mug --interface snp --assistance rbii2
-
-    Example: sa perceive scenes objects/ --kind objects --n 1
-
-    Example: sa perceive grasps objects/objects_0000.npz --out grasps.json
+    The example scores a recording from `sa simulate trial one.mcap --task task3 --goal mug --interface snp
+    --assistance rbii2` against grasps.json from `sa perceive grasps objects/objects_0000.npz --out
+    grasps.json` (scenes from `sa perceive scenes objects --kind objects --n 1`).
 
     Example: sa perceive score-trials one.mcap --grasps grasps.json --out similarity.csv
     """

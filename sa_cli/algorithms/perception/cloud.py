@@ -9,7 +9,9 @@ is level (DESIGN §5.2).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+# One normal estimator for all of perception, PCL's NormalEstimation (docs/perception.md): re-exported here.
+from sa_cli.algorithms.perception.surface import estimate_normals as estimate_normals
 
 # The container and its constructor live in the leaf module; re-exported here.
 from sa_cli.data import MM_MEDIAN_RANGE as MM_MEDIAN_RANGE
@@ -63,66 +65,6 @@ def voxel_downsample(xyz: FloatArray, voxel: float) -> tuple[FloatArray, IntArra
     counts = np.bincount(inverse, minlength=m).astype(np.float64)
     centroids = np.stack([np.bincount(inverse, weights=xyz[:, k], minlength=m) for k in range(3)], axis=1)
     return centroids / counts[:, None], inverse.astype(np.int64)
-
-
-def estimate_normals(
-    xyz: FloatArray,
-    radius: float,
-    *,
-    viewpoint: FloatArray | None = None,
-    min_neighbours: int = 3,
-    max_neighbours: int = 32,
-    tree: cKDTree | None = None,
-) -> tuple[FloatArray, FloatArray]:
-    """Normals by PCA of each point's radius neighbourhood (PCL ``NormalEstimation``).
-
-    The normal is the eigenvector of the smallest eigenvalue of the neighbourhood covariance, flipped
-    toward `viewpoint` (PCL ``flipNormalTowardsViewpoint``); the curvature is PCL's surface variation
-    λ₀ / (λ₀ + λ₁ + λ₂). The neighbourhood is the points within `radius`, at most the
-    `max_neighbours` nearest (PCL with ``setKSearch`` and a radius bound; ample on voxelized clouds).
-
-    Args:
-        xyz: (N, 3) points.
-        radius: neighbourhood radius (m).
-        viewpoint: (3,) sensor origin (default the origin).
-        min_neighbours: fewer neighbours (the point included) than this give NaN normals.
-        max_neighbours: cap on neighbours per point.
-        tree: a prebuilt cKDTree of `xyz`.
-
-    Returns:
-        (normals (N, 3), curvature (N,)).
-    """
-    xyz = np.asarray(xyz, dtype=np.float64)
-    n = len(xyz)
-    normals = np.full((n, 3), np.nan)
-    curvature = np.full(n, np.nan)
-    if n == 0:
-        return normals, curvature
-    tree = tree or cKDTree(xyz)
-    k = min(max_neighbours, n)
-    dist, idx = tree.query(xyz, k=k, distance_upper_bound=radius)
-    dist, idx = dist.reshape(n, k), idx.reshape(n, k)
-    valid = np.isfinite(dist)
-    cnt = valid.sum(axis=1)
-    ok = cnt >= min_neighbours
-    if not ok.any():
-        return normals, curvature
-    idx = np.where(valid, idx, 0)
-    w = valid[ok].astype(np.float64)
-    p = xyz[idx[ok]]
-    c = cnt[ok].astype(np.float64)
-    mean = (p * w[..., None]).sum(axis=1) / c[:, None]
-    d = (p - mean[:, None]) * w[..., None]
-    cov = np.einsum("nki,nkj->nij", d, d) / c[:, None, None]
-    evals, evecs = np.linalg.eigh(cov)
-    nrm = evecs[:, :, 0]
-    vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)
-    flip = np.einsum("ij,ij->i", vp - xyz[ok], nrm) < 0
-    nrm[flip] *= -1
-    normals[ok] = nrm
-    total = evals.sum(axis=1)
-    curvature[ok] = np.where(total > 0, evals[:, 0] / np.where(total > 0, total, 1), 0.0)
-    return normals, curvature
 
 
 def plane_basis(normal: FloatArray, forward: FloatArray | None = None) -> FloatArray:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sa_cli.algorithms.perception.cloud import dot3, estimate_normals, plane_basis, project, voxel_downsample
+from sa_cli.algorithms.perception.cloud import dot3, plane_basis, project, voxel_downsample
 from sa_cli.algorithms.perception.geometry2d import (
     Rectangle,
     convex_hull_2d,
@@ -45,6 +45,7 @@ from sa_cli.algorithms.perception.geometry2d import (
 )
 from sa_cli.algorithms.perception.ransac import HorizontalPlane, horizontal_planes, lsq_plane, ransac_plane
 from sa_cli.algorithms.perception.segment import euclidean_clusters
+from sa_cli.algorithms.perception.surface import estimate_normals
 from sa_cli.data import BoolArray, FloatArray, IntArray
 from sa_cli.errors import ConfigError
 
@@ -475,8 +476,9 @@ def upward_points(view: GroundView, cfg: DockingConfig) -> tuple[IntArray, IntAr
     high = high_all
     if len(high):
         centres, inverse = voxel_downsample(view.xyz[high], cfg.normal_voxel)
-        normals, _ = estimate_normals(centres, cfg.normal_radius, min_neighbours=4, max_neighbours=16)
-        flat = np.abs(normals @ up) >= np.cos(np.radians(cfg.normal_max_angle_deg))
+        normals, _ = estimate_normals(centres, radius=cfg.normal_radius)
+        with np.errstate(invalid="ignore"):  # NaN normals (fewer than 3 neighbours) are not flat
+            flat = np.abs(normals @ up) >= np.cos(np.radians(cfg.normal_max_angle_deg))
         high = high[flat[inverse]]
     return high_all, high
 
