@@ -76,6 +76,8 @@ class _Commands(MutableMapping[str, Any]):
 
     def summary(self, name: str) -> Any:
         """The command's name, help and panel without its options (what the root's --help lists)."""
+        if self._sources[name][0] == "built":  # added as a click command (`add_command`)
+            return self._built[name]
         info = self._info(name)
         mode = app.rich_markup_mode
         if isinstance(info, TyperInfo):
