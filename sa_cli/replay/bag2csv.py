@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from sa_cli.data import GenericArray, IntArray, ObjectArray
 from sa_cli.errors import LogFormatError
 from sa_cli.replay.mcap_io import RawTopic
-from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
+from sa_cli.replay.recording import DecodedTopic, Recording, TopicInfo
 
 FORMAT = "bag2csv"
 ENCODING = "bag2csv"

@@ -35,14 +35,15 @@ import numpy as np
 from sa_cli.data import FloatArray, GenericArray, IntArray, JsonDict, Trial, TrialInfo
 from sa_cli.errors import LogFormatError, SchemaError
 from sa_cli.replay import resample as rs
+from sa_cli.replay.mcap_io import RawTopic
+from sa_cli.replay.recording import DecodedTopic, Recording, TopicInfo
+from sa_cli.replay.rosbag_io import load_yaml_plain
 from sa_cli.replay.urdf import asset_chain
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
 
     from sa_cli.replay.codec import ColumnTable
-    from sa_cli.replay.mcap_io import RawTopic
-    from sa_cli.replay.reader import DecodedTopic, Recording
     from sa_cli.replay.resample import ReplayConfig
     from sa_cli.replay.topics import SignalSpec, TopicMap
 
@@ -118,9 +119,7 @@ def run_labels(run: Path) -> tuple[str, str, int]:
 
 
 def _load_yaml(path: Path) -> object:
-    from sa_cli.replay.rosbag_io import load_yaml_plain  # safe, no aliases, size-capped
-
-    try:
+    try:  # load_yaml_plain: safe, no aliases, size-capped
         return load_yaml_plain(path.read_bytes(), path)
     except FileNotFoundError:
         raise SchemaError("file is missing", path) from None
@@ -355,8 +354,6 @@ def decode_run(
         LogFormatError: no stats/run_info.yaml (an invalid run).
         SchemaError: run_info.yaml unreadable.
     """
-    from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
-
     run = Path(path)
     meta, start_time, end_time = _meta_columns(run)
     start_ns, end_ns = (int(v) for v in stream_times(np.array([start_time, end_time]), 0.0))
@@ -396,8 +393,6 @@ def decode_run(
 
 def open_run(path: str | Path, topics: set[str] | None = None) -> tuple[list[RawTopic], list[str]]:
     """Raw topics of a run for `reader.open_recording` (times and counts; payloads are not kept)."""
-    from sa_cli.replay.mcap_io import RawTopic
-
     run = Path(path)
     meta, start_time, end_time = _meta_columns(run)
     start_ns, end_ns = (int(v) for v in stream_times(np.array([start_time, end_time]), 0.0))

@@ -14,13 +14,14 @@ import pandas as pd
 
 from sa_cli.data import IntArray, JsonDict
 from sa_cli.errors import ConfigError, LogFormatError, SaError
-from sa_cli.outputs import atomic_paths, check_writable, write_table
+from sa_cli.outputs import atomic_path, atomic_paths, check_writable, write_table
 from sa_cli.parallel import ExecutorConfig, Progress
 from sa_cli.replay import bag2csv
 from sa_cli.replay.load import load_many, load_trials
 from sa_cli.replay.mcap_io import OutTopic, write_mcap
 from sa_cli.replay.msgs import convert_obj
-from sa_cli.replay.reader import Recording, TypeResolver, detect_format, expand_paths, open_recording, topic_info
+from sa_cli.replay.reader import TypeResolver, detect_format, expand_paths, open_recording, topic_info
+from sa_cli.replay.recording import Recording
 from sa_cli.replay.topics import load_topic_map
 from sa_cli.replay.trial import Trial
 
@@ -270,8 +271,6 @@ def convert(
         tc = _ConvTopic(rt.topic, mt, rt.log_ns, store_out)
         written.append((tc, b"".join(payloads), starts, text, md5))
     if to == "mcap":
-        from sa_cli.outputs import atomic_path
-
         outs = [OutTopic(tc.topic, tc.msgtype, text, tc.log_ns, buf, st) for tc, buf, st, text, _ in written]
         with atomic_path(dst, force) as tmp:
             write_mcap(tmp, outs + mcap_raw)

@@ -10,18 +10,25 @@ from __future__ import annotations
 import struct
 import warnings
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sa_cli.data import IntArray
 from sa_cli.errors import LogFormatError
-from sa_cli.replay import codec
+from sa_cli.replay import codec, harmonic
+from sa_cli.replay.bag1_index import NotIndexed, read_rosbag1_indexed
 from sa_cli.replay.codec import ColumnTable
 from sa_cli.replay.mcap_io import RawTopic, read_mcap
 from sa_cli.replay.msgs import fresh_typestore, normalize_type, register_embedded, typestore
+from sa_cli.replay.recording import DecodedTopic as DecodedTopic  # re-exported: defined in recording
+from sa_cli.replay.recording import Recording as Recording
+from sa_cli.replay.recording import TopicInfo as TopicInfo
+from sa_cli.replay.rosbag_io import read_rosbag1, read_rosbag2
+
+# `bag2csv` is imported where a folder may be one: it loads pyarrow.compute and pyarrow.csv (~0.4 s), which
+# reading a bag or an MCAP file never needs.
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -33,58 +40,6 @@ class UnknownTypeWarning(UserWarning):
     """A topic's type is unknown and has no embedded definition; it was skipped."""
 
 
-@dataclass
-class DecodedTopic:
-    """One topic decoded into columns (see `codec`), with its log times and counts."""
-
-    topic: str
-    msgtype: str
-    log_ns: IntArray
-    cols: ColumnTable
-    declared: int | None = None
-
-    @property
-    def count(self) -> int:
-        return int(self.log_ns.shape[0])
-
-    def stamps(self, time_source: str = "header") -> IntArray:
-        """Header stamps (ns) when the type has a header with non-zero stamps, else the log times."""
-        sec, nsec = self.cols.get("header.stamp.sec"), self.cols.get("header.stamp.nanosec")
-        if time_source == "header" and sec is not None and nsec is not None:
-            st = np.asarray(sec, np.int64) * 1_000_000_000 + np.asarray(nsec, np.int64)
-            if st.size and np.all(st > 0):
-                return st
-        return self.log_ns
-
-
-@dataclass
-class TopicInfo:
-    """What `sa log info` reports per topic."""
-
-    topic: str
-    msgtype: str
-    count: int
-    declared: int | None
-    first_ns: int | None
-    last_ns: int | None
-    encoding: str = ""
-
-    @property
-    def rate_hz(self) -> float | None:
-        if self.count < 2 or self.first_ns is None or self.last_ns is None or self.last_ns <= self.first_ns:
-            return None
-        return (self.count - 1) / ((self.last_ns - self.first_ns) / 1e9)
-
-
-@dataclass
-class Recording:
-    """A decoded recording: topics by name, problems found, container format."""
-
-    path: Path
-    fmt: str
-    topics: dict[str, DecodedTopic]
-    infos: list[TopicInfo]
-    problems: list[str] = field(default_factory=list)
 
 
 def detect_format(path: Path) -> str:
@@ -98,8 +53,6 @@ def detect_format(path: Path) -> str:
     if path.is_dir():
         if (path / "metadata.yaml").exists():
             return "rosbag2"
-        from sa_cli.replay import harmonic
-
         if harmonic.is_run_dir(path):
             if not harmonic.is_valid_run(path):
                 raise LogFormatError(harmonic.INVALID_RUN.removesuffix(": skipped"), path)
@@ -151,16 +104,12 @@ def open_recording(path: str | Path, topics: set[str] | None = None) -> tuple[st
 
         return fmt, *bag2csv.raw_topics(path, topics)
     if fmt == "harmonic":
-        from sa_cli.replay.harmonic import open_run
-
-        raws, problems = open_run(path, topics)
+        raws, problems = harmonic.open_run(path, topics)
     elif fmt == "mcap":
         raws, problems = read_mcap(path, topics)
     elif fmt == "rosbag1":
         raws, problems = _read_rosbag1(path, topics)
     else:
-        from sa_cli.replay.rosbag_io import read_rosbag2
-
         raws, problems = read_rosbag2(path if path.is_dir() else path.parent, topics)
     problems = list(problems)
     for rt in raws:
@@ -171,13 +120,9 @@ def open_recording(path: str | Path, topics: set[str] | None = None) -> tuple[st
 
 def _read_rosbag1(path: Path, topics: set[str] | None) -> tuple[list[RawTopic], list[str]]:
     """A ROS1 bag through its index (`bag1_index`), or through rosbags' reader when that cannot."""
-    from sa_cli.replay.bag1_index import NotIndexed, read_rosbag1_indexed
-
     try:
         return read_rosbag1_indexed(path, topics), []
     except (NotIndexed, OSError, ValueError, IndexError, KeyError, RuntimeError, EOFError, struct.error):
-        from sa_cli.replay.rosbag_io import read_rosbag1
-
         return read_rosbag1(path, topics)
 
 
@@ -358,9 +303,7 @@ def decode_recording(
     """
     path = Path(path)
     if path.is_dir() and detect_format(path) == "harmonic":
-        from sa_cli.replay.harmonic import decode_run
-
-        return decode_run(path, topics, skip, select)
+        return harmonic.decode_run(path, topics, skip, select)
     if detect_format(path) == "bag2csv":
         from sa_cli.replay import bag2csv
 
@@ -500,8 +443,6 @@ def expand_paths(paths: list[str | Path] | tuple[str | Path, ...] | str | Path) 
         paths = [paths]
     out: list[Path] = []
     for p in map(Path, paths):
-        from sa_cli.replay import harmonic
-
         if p.is_dir() and not (p / "metadata.yaml").exists() and harmonic.contains_runs(p):
             runs, skipped = harmonic.find_runs(p)  # HARMONIC run folders (docs/harmonic.md)
             for run, why in skipped:

@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from sa_cli.data import FloatArray, IntArray
 from sa_cli.errors import LogFormatError
+from sa_cli.replay.reader import read_messages
 
 TF_TOPICS = ("/tf", "/tf_static")
 MAX_EXTRAPOLATION_NS = 500_000_000
@@ -113,8 +114,6 @@ class TransformBuffer:
         Raises:
             LogFormatError: the recording cannot be read.
         """
-        from sa_cli.replay.reader import read_messages
-
         with read_messages(path, topics=list(TF_TOPICS)) as reader:
             pairs = [(m.topic, m.msg) for m in reader if m.topic in TF_TOPICS]
         return cls.from_messages(pairs, **kwargs)

@@ -43,7 +43,7 @@ from sa_cli.errors import ConfigError, SchemaError
 from sa_cli.replay import harmonic
 from sa_cli.replay import resample as rs
 from sa_cli.replay.codec import Column, ColumnTable, Ragged
-from sa_cli.replay.reader import DecodedTopic, Recording
+from sa_cli.replay.recording import DecodedTopic, Recording
 from sa_cli.replay.trial import GoalChange, HumanPrediction, Trial, TrialEvent, TrialInfo
 from sa_cli.resources import schema_dir
 from sa_cli.safe_names import confined

@@ -18,11 +18,13 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from sa_cli.data import FloatArray, IntArray, ObjectArray
-from sa_cli.errors import SchemaError
+from sa_cli.errors import ConfigError, SchemaError
 from sa_cli.outputs import atomic_path, check_writable
 from sa_cli.replay import codec
 from sa_cli.replay.codec import ColumnTable
+from sa_cli.replay.mcap_io import OutTopic, write_mcap
 from sa_cli.replay.msgs import convert_obj, msgdef, normalize_type, typestore
+from sa_cli.replay.rosbag_io import write_rosbag1, write_rosbag2
 from sa_cli.replay.trial import Trial
 
 if TYPE_CHECKING:
@@ -346,8 +348,6 @@ def write_trials(
         SchemaError: trials overlap in time, or a field cannot be serialized.
         ConfigError: unknown `fmt` or `storage`.
     """
-    from sa_cli.errors import ConfigError
-
     path = Path(path)
     if fmt not in ("mcap", "rosbag1", "rosbag2"):
         raise ConfigError(f"unknown log format {fmt!r} (mcap, rosbag1, rosbag2)")
@@ -357,14 +357,10 @@ def write_trials(
     ros_version = 1 if fmt == "rosbag1" else 2
     topics = merge_topics(trials, ros_version, messages)
     if fmt == "mcap":
-        from sa_cli.replay.mcap_io import OutTopic, write_mcap
-
         outs = [OutTopic(tc.topic, tc.msgtype, msgdef(tc.msgtype, 2), tc.log_ns, buf, st) for tc, buf, st in topics]
         with atomic_path(path, force) as tmp:
             write_mcap(tmp, outs, compression=compression)
         return path
-    from sa_cli.replay.rosbag_io import write_rosbag1, write_rosbag2
-
     if fmt == "rosbag1":
         write_rosbag1(path, topics, force=force)
     else:
