@@ -370,11 +370,11 @@ def principal_curvatures(
     """
     if (radius is None) == (k is None):
         raise ValueError("give exactly one of radius and k")
-    nbh = (
-        radius_neighbourhoods(points, points, float(radius), tree)
-        if radius is not None
-        else knn_neighbourhoods(points, points, int(k), tree)  # type: ignore[arg-type]
-    )
+    if radius is not None:
+        nbh = radius_neighbourhoods(points, points, float(radius), tree)
+    else:
+        assert k is not None  # exactly one of the two is given (checked above)
+        nbh = knn_neighbourhoods(points, points, int(k), tree)
     return principal_curvatures_from_neighbourhoods(normals, normals, nbh)
 
 
