@@ -619,6 +619,20 @@ def replay(
     return result
 
 
+def _write_trial_tables(tmp: Path, trials: Sequence[Any], betas: np.ndarray, rate: float) -> dict[str, object]:
+    """The run's tables of the trials themselves: trials.parquet, the observers' predictions of the
+    human-inference study (§6.5.1, for Fig 6.5) when recorded, and RUN/examples (what the report draws,
+    docs/outputs.md). Returns what `write_examples` returns (for the manifest)."""
+    write_table(trial_rows(trials, betas, rate), tmp / "trials.parquet", force=True)
+    if any(tr.human_predictions for tr in trials):
+        from sa_cli.stats.metrics import human_inference_table
+
+        human = human_inference_table(trials)
+        write_table(human, tmp / "metrics" / "human_inference.csv", force=True)
+        write_table(human, tmp / "metrics" / "human_inference.parquet", force=True)
+    return write_examples(tmp, trials, force=True)
+
+
 def write_run(
     out: Path,
     trials: Sequence[Any],
@@ -642,35 +656,28 @@ def write_run(
         The per-method summary (also `out/summary.json`).
     """
     methods = list(methods or cfg.methods)
-    columns, rows, batch = _replay_columns(trials, cfg, methods, betas, on_progress, confusion)
-    beliefs, predictions = _arrow_tables(methods, columns, rows, batch, trials)
-    ids = np.array([str(tr.trial_id) for tr in trials], dtype=object)
-    rank = np.empty(len(trials), np.int64)
-    rank[np.argsort(ids, kind="stable")] = np.arange(len(trials))  # trial codes in trial_id order
-    m_rows = rows["b"].size
-    summary = _summary(
-        methods, np.repeat(np.arange(len(methods)), m_rows), np.tile(rank[rows["b"]], len(methods)),
-        np.tile(rows["true_goal"], len(methods)), np.concatenate([c["label"] for c in columns]),
-        np.concatenate([c["logloss"] for c in columns]), np.tile(rows["k"], len(methods)),
-        np.concatenate([c["pred_goal"] for c in columns]),
-    )
-    with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
-        # pyarrow encodes without the GIL: the large tables are written side by side (same bytes as in turn)
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            writes = [pool.submit(write_arrow, beliefs, tmp / "beliefs.parquet", force=True),
-                      pool.submit(write_arrow, predictions, tmp / "predictions.parquet", force=True)]
-            write_table(trial_rows(trials, betas, cfg.rate), tmp / "trials.parquet", force=True)
-            write_json(tmp / "summary.json", summary, force=True)
-            for w in writes:
-                w.result()
-        if any(tr.human_predictions for tr in trials):
-            # the observers of the human-inference study (§6.5.1), for Fig 6.5
-            from sa_cli.stats.metrics import human_inference_table
-
-            human = human_inference_table(trials)
-            write_table(human, tmp / "metrics" / "human_inference.csv", force=True)
-            write_table(human, tmp / "metrics" / "human_inference.parquet", force=True)
-        examples = write_examples(tmp, trials, force=True)  # RUN/examples: what the report draws (docs/outputs.md)
+    with run_directory(out, force) as tmp, ThreadPoolExecutor(max_workers=3) as pool:  # built beside `out`
+        # the tables of the trials alone are built and written while the methods run (numpy and pyarrow
+        # release the GIL); each file is written by one thread, so the bytes are those of one thread
+        side = pool.submit(_write_trial_tables, tmp, trials, betas, cfg.rate)
+        columns, rows, batch = _replay_columns(trials, cfg, methods, betas, on_progress, confusion)
+        beliefs, predictions = _arrow_tables(methods, columns, rows, batch, trials)
+        writes = [pool.submit(write_arrow, beliefs, tmp / "beliefs.parquet", force=True),
+                  pool.submit(write_arrow, predictions, tmp / "predictions.parquet", force=True)]
+        ids = np.array([str(tr.trial_id) for tr in trials], dtype=object)
+        rank = np.empty(len(trials), np.int64)
+        rank[np.argsort(ids, kind="stable")] = np.arange(len(trials))  # trial codes in trial_id order
+        m_rows = rows["b"].size
+        summary = _summary(
+            methods, np.repeat(np.arange(len(methods)), m_rows), np.tile(rank[rows["b"]], len(methods)),
+            np.tile(rows["true_goal"], len(methods)), np.concatenate([c["label"] for c in columns]),
+            np.concatenate([c["logloss"] for c in columns]), np.tile(rows["k"], len(methods)),
+            np.concatenate([c["pred_goal"] for c in columns]),
+        )
+        write_json(tmp / "summary.json", summary, force=True)
+        for w in writes:
+            w.result()
+        examples = side.result()
         write_manifest(tmp, inputs, {"inference": cfg}, seed=seed, hashes=hashes, extra={
             "methods": methods, "rate": cfg.rate, "n_trials": len(trials), "examples": examples, **(extra or {}),
         })
