@@ -10,13 +10,19 @@ import pytest
 
 from sa_cli.algorithms.perception.docking import (
     INCH,
+    Candidate,
     DockingConfig,
     box_footprint,
     circle_candidates,
+    classify_surface,
+    clearance_scene,
     detect_docking,
     edge_candidates,
+    evaluate_candidate,
+    ground_view,
     match_locations,
     nearest_boundary_point,
+    surface_candidates,
 )
 from sa_cli.errors import ConfigError
 
@@ -86,6 +92,46 @@ def test_box_footprint_size() -> None:
     foot = box_footprint(np.array([1.0, 2.0]), np.array([0.0, 1.0]), cfg)
     assert foot[:, 0].max() - foot[:, 0].min() == pytest.approx(30 * INCH)
     assert foot[:, 1].min() == pytest.approx(2.0) and foot[:, 1].max() == pytest.approx(2.0 + 19 * INCH)
+
+
+def test_named_steps_by_hand() -> None:
+    """The §5.2 steps `detect_docking` composes, each on an input worked out by hand."""
+    cfg = DockingConfig()
+    # level frame (up = −Y), camera 1.30 m up: ground (u, v) = (X, Z), height = 1.30 − Y
+    view = ground_view(np.array([[1.0, 0.3, 2.0], [-0.5, 1.3, 4.0]]), cfg)
+    np.testing.assert_allclose(view.basis, [[1, 0, 0], [0, 0, 1], [0, -1, 0]], atol=1e-15)
+    np.testing.assert_allclose(view.ground, [[1.0, 2.0], [-0.5, 4.0]])
+    np.testing.assert_allclose(view.height, [1.0, 0.0])
+    # a 2.0 × 0.5 m top: rectangular, only the long edges take the 30 in box (+ 10 cm from each corner):
+    # centres at 0.5, 0.75, 1.0, 1.25, 1.5 m along each (test_edge_candidates_rule), heading inward
+    gx, gz = np.meshgrid(np.arange(0.0, 2.0 + 1e-9, 0.02), np.arange(0.0, 0.5 + 1e-9, 0.02))
+    top = np.column_stack([gx.ravel(), gz.ravel()])
+    shape = classify_surface(top, cfg, np.random.SeedSequence(0))
+    assert shape.shape == "rectangular" and shape.radius is None
+    assert shape.rect.size == pytest.approx((2.0, 0.5))
+    cands = surface_candidates(shape, [], cfg)
+    assert len(cands) == 10 and not any(c.anchored for c in cands)
+    along = sorted(round(float(c.ground[0]), 6) for c in cands)
+    assert along == [0.5, 0.5, 0.75, 0.75, 1.0, 1.0, 1.25, 1.25, 1.5, 1.5]
+    for c in cands:  # on an edge z = 0 or z = 0.5, pointing across the table
+        z = float(c.ground[1])
+        assert z == pytest.approx(0.0, abs=1e-9) or z == pytest.approx(0.5, abs=1e-9)
+        assert np.sign(c.inward[1]) == (1 if z < 0.25 else -1) and c.inward[0] == pytest.approx(0.0, abs=1e-9)
+    # a disc of radius 0.6 m: circular; every 25 cm of arc → floor(2π·0.6 / 0.25) = 15 candidates
+    dx, dz = np.meshgrid(np.arange(-0.6, 0.6 + 1e-9, 0.01), np.arange(-0.6, 0.6 + 1e-9, 0.01))
+    disc = np.column_stack([dx.ravel(), dz.ravel() + 2.5])[np.hypot(dx.ravel(), dz.ravel()) <= 0.6]
+    round_shape = classify_surface(disc, cfg, np.random.SeedSequence(0))
+    assert round_shape.shape == "circular" and round_shape.radius == pytest.approx(0.6, abs=0.02)
+    assert len(surface_candidates(round_shape, [], cfg)) == 15
+    # the clearance test: one box with 29 band points inside is safe (limit 30), with 30 blocked
+    inside = np.column_stack([np.full(30, 1.0), np.full(30, cfg.camera_height - 0.3), np.linspace(-0.3, -0.1, 30)])
+    cand = Candidate(ground=np.array([1.0, 0.0]), inward=np.array([0.0, -1.0]), edge=0, anchored=False)
+    for n in (29, 30):
+        v = ground_view(inside[:n], cfg)
+        loc = evaluate_candidate(cand, clearance_scene(v, [], cfg), v, structure_id=3, shape="rectangular", cfg=cfg)
+        assert loc.points_in_box == n and loc.safe == (n < 30) and (loc.status == "blocked") == (n == 30)
+        assert loc.structure_id == 3 and loc.yaw == pytest.approx(np.pi)  # facing −v: atan2(0, −1)
+        np.testing.assert_allclose(loc.position, [1.0, cfg.camera_height, 0.0])  # on the ground below
 
 
 def test_rectangular_table_edges_and_blocked_box() -> None:
