@@ -13,7 +13,7 @@ from scipy import linalg
 
 from sa_cli.algorithms import bmi
 from sa_cli.cli import main
-from sa_cli.pipelines.bmi import analyze_bmi, calibrate_log
+from sa_cli.pipelines.bmi import analyze_bmi, calibrate_log, simulate_bmi_study
 from sa_cli.replay import load_trials, write_trials
 from sa_cli.sim import bmi as sim_bmi
 
@@ -132,3 +132,16 @@ def test_figures_have_expected_content(on_time_and_late: tuple[Path, pd.DataFram
                            "jerk_mean": [1.0, 2.0], "jerk_sd": [0.1, 0.2]})
     jerk = bmi_report.jerk_figure(people).axes[0]
     assert len(jerk.patches) == 2 and "jerk" in jerk.get_ylabel()
+
+
+@pytest.mark.slow  # two small simulated studies: ~8 s on an idle 2-core machine
+def test_simulation_is_the_same_in_worker_processes(tmp_path: Path) -> None:
+    """The participants go through `parallel.map_ordered`: two worker processes write the same bytes as one."""
+    for workers in (1, 2):
+        simulate_bmi_study(tmp_path / f"w{workers}", seed=5, participants=2, trials_per_bowl=1, workers=workers)
+    one = sorted(p.relative_to(tmp_path / "w1") for p in (tmp_path / "w1").rglob("*") if p.is_file())
+    two = sorted(p.relative_to(tmp_path / "w2") for p in (tmp_path / "w2").rglob("*") if p.is_file())
+    assert one == two and len([p for p in one if p.suffix == ".mcap"]) == 8
+    for rel in one:
+        if rel.name != "manifest.json":  # the manifest records the command line and time
+            assert (tmp_path / "w1" / rel).read_bytes() == (tmp_path / "w2" / rel).read_bytes(), rel

@@ -10,12 +10,15 @@ import typer
 
 from sa_cli.commands._common import (
     ConfigOpt,
+    ExecutorOpt,
     ForceOpt,
     JsonOpt,
     QuietOpt,
+    SchedulerOpt,
     SetOpt,
     VerboseOpt,
     WorkersOpt,
+    executor_option,
     info,
     print_json,
     progress_callback,
@@ -114,6 +117,8 @@ def simulate_bmi(
         "--switch-timing", help="pilot: practised participants calibrated to the pilot study (~100 % success); "
                                 "late: participants who react only over the bowl (some pours overshoot).")] = "pilot",
     workers: WorkersOpt = 1,
+    executor_kind: ExecutorOpt = "process",
+    scheduler: SchedulerOpt = None,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -134,11 +139,12 @@ def simulate_bmi(
     set_verbosity(quiet, verbose)
     if fmt not in ("mcap", "rosbag1", "rosbag2"):
         raise ConfigError(f"--format must be mcap, rosbag1 or rosbag2, not {fmt!r}")
+    ex = executor_option(executor_kind, workers, scheduler)
     bar, advance = progress_callback("Simulating BMI participants", participants)
     with bar:
         summary = simulate_bmi_study(
             out, seed=seed, participants=participants, trials_per_bowl=trials_per_bowl, fmt=fmt,
-            workers=workers, force=force, on_progress=advance, switch_timing=switch_timing,
+            workers=workers, force=force, on_progress=advance, switch_timing=switch_timing, executor=ex,
         )
     if json_out:
         print_json(summary)

@@ -43,6 +43,7 @@ def simulate_bmi_study(
     cfg: bmi.BmiConfig | None = None,
     on_progress: Callable[[int], None] | None = None,
     switch_timing: str | None = None,
+    executor: ExecutorConfig | None = None,
 ) -> dict[str, Any]:
     """Simulate the BMI study and write one recording per trial plus the ground truth.
 
@@ -51,7 +52,8 @@ def simulate_bmi_study(
     `OUT/design.json` and `OUT/manifest.json`. Deterministic for a seed, whatever `workers`.
 
     `switch_timing` ("pilot", the default, or "late") selects how the participants time the switch
-    (`sa_cli.sim.bmi.SWITCH_TIMINGS`, docs/bmi.md).
+    (`sa_cli.sim.bmi.SWITCH_TIMINGS`, docs/bmi.md). The participants are simulated by `executor`
+    (`sa_cli.parallel.map_ordered`; default `workers` processes here).
 
     Returns:
         A summary: participants, trials, and the share of trials switched over the target bowl.
@@ -70,7 +72,7 @@ def simulate_bmi_study(
     people = sim_bmi.draw_participants(design, seed)
     check_writable(out, force)  # refuse before simulating; run_directory checks again before publishing
     jobs = [(person, design, layout, cfg) for person in people]
-    results = map_ordered(_simulate_one, jobs, ExecutorConfig(kind="process", workers=max(workers, 1)),
+    results = map_ordered(_simulate_one, jobs, executor or ExecutorConfig(kind="process", workers=max(workers, 1)),
                           on_done=on_progress)
     truth_rows: list[dict[str, object]] = []
     suffix = {"mcap": ".mcap", "rosbag1": ".bag", "rosbag2": ""}[fmt]

@@ -137,7 +137,8 @@ def build_report(
     if compare is not None:
         emit("fig6_9_beta_compare", F.fig_beta_compare, compare, *own_other_columns(compare))
     else:
-        res.skipped.append("fig6_9_beta_compare: no betas_compare.csv (run `sa fit-beta --compare`)")
+        res.skipped.append("fig6_9_beta_compare: no betas_compare.csv in RUN/inputs (`sa fit-beta --compare`, then "
+                           "`sa stats summarize RUN --betas-compare FILE`)")
     curves = _beta_curves_task(run)
     if curves is not None:
         emit("fig6_9b_beta_curves", *curves)
@@ -147,7 +148,7 @@ def build_report(
     if likert is not None:
         emit("fig6_11_likert", F.fig_likert, likert)
     else:
-        res.skipped.append("fig6_11_likert: no likert.csv")
+        res.skipped.append("fig6_11_likert: no likert.csv in RUN/inputs (`sa stats summarize RUN --likert FILE`)")
     say("example trials")
     picked = _example_tasks(run, trials, examples)
     example_jobs = [job for _tid, jobs, _note in picked for job in jobs]
