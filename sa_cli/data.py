@@ -27,9 +27,9 @@ Conventions:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, TypeAlias
+from typing import TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -132,7 +132,7 @@ class HumanPrediction:
     goal: str
 
 
-def _ro(a: np.ndarray | None, dtype: Any = float) -> np.ndarray | None:
+def _ro(a: object, dtype: type[np.float64] | type[np.int64] = np.float64) -> GenericArray | None:
     if a is None:
         return None
     out = np.array(a, dtype=dtype, copy=True)
@@ -148,36 +148,36 @@ class Trial:
     trial_id: str
     source: str
     start_ns: int
-    t: np.ndarray
-    x: np.ndarray
-    q: np.ndarray
-    u_h: np.ndarray
-    gripper: np.ndarray
-    mode: np.ndarray
-    goals: np.ndarray
+    t: FloatArray
+    x: FloatArray
+    q: FloatArray
+    u_h: FloatArray
+    gripper: FloatArray
+    mode: IntArray
+    goals: FloatArray
     goal_names: tuple[str, ...]
-    true_goal: np.ndarray
+    true_goal: IntArray
     # Optional recorded streams (None when not recorded).
-    alpha: np.ndarray | None = None  # (N,) online blending weight
-    confidence: np.ndarray | None = None  # (N,) online confidence
-    predicted_goal: np.ndarray | None = None  # (N,) int, online g*
-    belief: np.ndarray | None = None  # (N, G) online belief
-    u_r: np.ndarray | None = None  # (N, 6) autonomy command toward g*
-    u_robot: np.ndarray | None = None  # (N, 6) executed (blended) command
-    joints: np.ndarray | None = None  # (N, J) joint positions, rad
+    alpha: FloatArray | None = None  # (N,) online blending weight
+    confidence: FloatArray | None = None  # (N,) online confidence
+    predicted_goal: IntArray | None = None  # (N,) int, online g*
+    belief: FloatArray | None = None  # (N, G) online belief
+    u_r: FloatArray | None = None  # (N, 6) autonomy command toward g*
+    u_robot: FloatArray | None = None  # (N, 6) executed (blended) command
+    joints: FloatArray | None = None  # (N, J) joint positions, rad
     joint_names: tuple[str, ...] = ()
-    raw_axes: np.ndarray | None = None  # (N, A) raw interface axes (/sa/interface/raw)
-    raw_buttons: np.ndarray | None = None  # (N, K) raw interface buttons
-    body: np.ndarray | None = None  # (N, 8) BMI body signals
+    raw_axes: FloatArray | None = None  # (N, A) raw interface axes (/sa/interface/raw)
+    raw_buttons: FloatArray | None = None  # (N, K) raw interface buttons
+    body: FloatArray | None = None  # (N, 8) BMI body signals
     mode_names: tuple[str, ...] = ()
     events: tuple[TrialEvent, ...] = ()
     goal_changes: tuple[GoalChange, ...] = ()
     human_predictions: tuple[HumanPrediction, ...] = ()
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, object] = field(default_factory=dict)
     success: bool | None = None  # the recording's own task-success flag (HARMONIC goal_success), if any
 
     @classmethod
-    def create(cls, **kwargs: Any) -> Trial:
+    def create(cls, **kwargs: object) -> Trial:
         """Build a trial, copying arrays to read-only numpy arrays of the right dtype, then validate."""
         int_fields = {"mode", "true_goal", "predicted_goal"}
         array_fields = {
@@ -185,11 +185,13 @@ class Trial:
             "predicted_goal", "belief", "u_r", "u_robot", "joints", "raw_axes", "raw_buttons", "body",
         }
         for name in array_fields & set(kwargs):
-            kwargs[name] = _ro(kwargs[name], np.int64 if name in int_fields else float)
+            kwargs[name] = _ro(kwargs[name], np.int64 if name in int_fields else np.float64)
         for name in ("goal_names", "joint_names", "mode_names", "events", "goal_changes", "human_predictions"):
-            if name in kwargs:
-                kwargs[name] = tuple(kwargs[name])
-        trial = cls(**kwargs)
+            value = kwargs.get(name)
+            if isinstance(value, Iterable):
+                kwargs[name] = tuple(value)
+        # The arrays were just given their dtypes above; every field is checked by validate() below.
+        trial = cls(**kwargs)  # type: ignore[arg-type]
         trial.validate()
         return trial
 
@@ -205,7 +207,7 @@ class Trial:
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0]) if self.n_steps else 0.0
 
-    def with_(self, **changes: Any) -> Trial:
+    def with_(self, **changes: object) -> Trial:
         """A copy with some fields replaced (validated again)."""
         return Trial.create(**{**self.__dict__, **changes})
 
