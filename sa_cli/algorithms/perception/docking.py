@@ -783,6 +783,73 @@ MIN_SEPARATION = 0.3
 """Two parallel planes this far apart (m) with the camera above both are a floor and a surface on it."""
 
 
+@dataclass(frozen=True)
+class GroundPlane:
+    """A large plane of `estimate_ground`, seen from the camera (the origin).
+
+    Attributes:
+        normal: (3,) unit normal, oriented toward the camera.
+        distance: the camera's distance to the plane (m): its height above it.
+        voxels: inlier voxels.
+    """
+
+    normal: FloatArray
+    distance: float
+    voxels: int
+
+
+def ground_planes(pts: FloatArray, cfg: DockingConfig) -> list[GroundPlane]:
+    """Step 1 of `estimate_ground`: up to six planes by sequential RANSAC on a `ground_voxel` grid.
+
+    Each holds ≥ `ground_min_points` voxels (the search stops at the first smaller one), in RANSAC order
+    (largest first); planes through the camera (within 0.1 m) have no side and are left out.
+    """
+    vox, _ = voxel_downsample(pts, cfg.ground_voxel)
+    threshold = max(cfg.plane_threshold, cfg.ground_voxel)
+    found: list[GroundPlane] = []
+    rest = vox
+    for ss in np.random.SeedSequence([cfg.seed, 5]).spawn(6):
+        if len(rest) < cfg.ground_min_points:
+            break
+        fit = ransac_plane(rest, threshold, seed=ss)
+        if fit is None or len(fit.inliers) < cfg.ground_min_points:
+            break
+        n, d = fit.coefficients[:3].copy(), float(fit.coefficients[3])
+        if d < 0:
+            n, d = -n, -d
+        if d > 0.1:  # a plane through the camera has no side
+            found.append(GroundPlane(normal=n / np.linalg.norm(n), distance=d, voxels=int(len(fit.inliers))))
+        rest = np.delete(rest, fit.inliers, axis=0)
+    return found
+
+
+def plane_families(planes: list[GroundPlane]) -> list[list[int]]:
+    """Step 2a: indices of planes whose normals agree within `PARALLEL_DEG` (greedy, largest first)."""
+    families: list[list[int]] = []
+    for i, plane in enumerate(planes):
+        for fam in families:
+            if float(plane.normal @ planes[fam[0]].normal) >= np.cos(np.radians(PARALLEL_DEG)):
+                fam.append(i)
+                break
+        else:
+            families.append([i])
+    return families
+
+
+def refit_plane(pts: FloatArray, plane: GroundPlane, threshold: float, rounds: int = 3) -> GroundPlane:
+    """Step 2c: the plane refitted on the full cloud (total least squares of its inliers), `rounds` times."""
+    low_n, low_d = plane.normal, plane.distance
+    for _ in range(rounds):
+        near = np.abs(pts @ low_n + low_d) <= threshold
+        if np.count_nonzero(near) < 3:
+            break
+        refit = lsq_plane(pts[near])
+        sign = 1.0 if refit[3] >= 0 else -1.0
+        norm = np.linalg.norm(refit[:3])
+        low_n, low_d = sign * refit[:3] / norm, float(sign * float(refit[3]) / norm)
+    return GroundPlane(normal=low_n, distance=low_d, voxels=plane.voxels)
+
+
 def estimate_ground(xyz: FloatArray, cfg: DockingConfig | None = None) -> GroundEstimate:
     """Estimate the camera's height above the floor and its up axis from the planes in the cloud.
 
@@ -812,67 +879,41 @@ def estimate_ground(xyz: FloatArray, cfg: DockingConfig | None = None) -> Ground
     nan3 = np.full(3, np.nan)
     if len(pts) < 3:
         return GroundEstimate("none", float("nan"), nan3, float("nan"), [], "the cloud has fewer than 3 points")
-    vox, _ = voxel_downsample(pts, cfg.ground_voxel)
     threshold = max(cfg.plane_threshold, cfg.ground_voxel)
-    found: list[tuple[FloatArray, float, int]] = []  # (normal toward the camera, distance, voxels)
-    rest = vox
-    for ss in np.random.SeedSequence([cfg.seed, 5]).spawn(6):
-        if len(rest) < cfg.ground_min_points:
-            break
-        fit = ransac_plane(rest, threshold, seed=ss)
-        if fit is None or len(fit.inliers) < cfg.ground_min_points:
-            break
-        n, d = fit.coefficients[:3].copy(), float(fit.coefficients[3])
-        if d < 0:
-            n, d = -n, -d
-        if d > 0.1:  # a plane through the camera has no side
-            found.append((n / np.linalg.norm(n), d, int(len(fit.inliers))))
-        rest = np.delete(rest, fit.inliers, axis=0)
-    families: list[list[int]] = []
-    for i, (n, _, _) in enumerate(found):  # greedy, largest planes first (RANSAC order)
-        for fam in families:
-            if float(n @ found[fam[0]][0]) >= np.cos(np.radians(PARALLEL_DEG)):
-                fam.append(i)
-                break
-        else:
-            families.append([i])
+    found = ground_planes(pts, cfg)
+    families = plane_families(found)
 
     def spread(fam: list[int]) -> float:
-        ds = [found[i][1] for i in fam]
+        ds = [found[i].distance for i in fam]
         return max(ds) - min(ds)
 
     def size(fam: list[int]) -> int:
-        return sum(found[i][2] for i in fam)
+        return sum(found[i].voxels for i in fam)
 
     stacked = [f for f in families if spread(f) >= MIN_SEPARATION]
     level = [f for f in families
-             if float(found[f[0]][0] @ prior) >= np.cos(np.radians(cfg.ground_max_tilt_deg))]
+             if float(found[f[0]].normal @ prior) >= np.cos(np.radians(cfg.ground_max_tilt_deg))]
     if stacked:
         fam, how = max(stacked, key=size), "two parallel planes {sep:.2f} m apart: the lower is the floor"
     elif level:
         fam, how = max(level, key=size), ""
     else:
-        summary = "; ".join(f"normal {_fmt_vec(n)} at {d:.2f} m ({c} voxels)" for n, d, c in found) or "none"
+        summary = "; ".join(f"normal {_fmt_vec(p.normal)} at {p.distance:.2f} m ({p.voxels} voxels)"
+                            for p in found) or "none"
         return GroundEstimate("none", float("nan"), nan3, float("nan"), [],
                               f"no horizontal plane: no plane within {cfg.ground_max_tilt_deg:g}° of up "
                               f"{_fmt_vec(prior)} and no two parallel planes {MIN_SEPARATION} m apart "
                               f"(planes: {summary})")
-    fam = sorted(fam, key=lambda i: -found[i][1])  # lowest (farthest below the camera) first
-    low_n, low_d, _ = found[fam[0]]
-    for _ in range(3):  # refit the lowest plane on the full cloud (total least squares of its inliers)
-        near = np.abs(pts @ low_n + low_d) <= threshold
-        if np.count_nonzero(near) < 3:
-            break
-        refit = lsq_plane(pts[near])
-        sign = 1.0 if refit[3] >= 0 else -1.0
-        norm = np.linalg.norm(refit[:3])
-        low_n, low_d = sign * refit[:3] / norm, float(sign * float(refit[3]) / norm)
-    found[fam[0]] = (low_n, low_d, found[fam[0]][2])
-    planes = [{"below_camera_m": round(found[i][1], 4), "voxels": found[i][2]} for i in fam]
+    fam = sorted(fam, key=lambda i: -found[i].distance)  # lowest (farthest below the camera) first
+    found[fam[0]] = refit_plane(pts, found[fam[0]], threshold)
+    low_n, low_d = found[fam[0]].normal, found[fam[0]].distance
+    planes: list[dict[str, float]] = [{"below_camera_m": round(found[i].distance, 4), "voxels": found[i].voxels}
+                                      for i in fam]
     up = low_n
     tilt = float(np.degrees(np.arccos(np.clip(up @ prior, -1.0, 1.0))))
     if stacked:
-        others = ", ".join(f"{low_d - found[i][1]:.2f}" for i in fam[1:] if low_d - found[i][1] >= MIN_SEPARATION)
+        others = ", ".join(f"{low_d - found[i].distance:.2f}" for i in fam[1:]
+                           if low_d - found[i].distance >= MIN_SEPARATION)
         reason = how.format(sep=spread(fam))
         return GroundEstimate("floor", low_d, up, tilt, planes,
                               f"floor {low_d:.2f} m below the camera ({reason}; horizontal plane(s) {others} m "
