@@ -34,9 +34,12 @@ from sa_cli.algorithms.rationality import (
     usable_trials,
 )
 from sa_cli.config import build_config
-from sa_cli.errors import LogFormatError, SchemaError
+from sa_cli.errors import ConfigError, LogFormatError, SchemaError, StatsError
 from sa_cli.outputs import build_manifest, check_writable, write_json, write_table
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
+from sa_cli.pipelines.replay import true_goal_from_final
+from sa_cli.replay.load import load_many
+from sa_cli.replay.reader import expand_paths
 from sa_cli.replay.trial import Trial
 from sa_cli.stats.paired import PairedTest, paired_test
 from sa_cli.stats.posthoc import pairwise_ttests
@@ -81,8 +84,6 @@ def compare_test(table: pd.DataFrame, own: str = "logloss_own", other: str = "lo
 
 def compare_test_record(table: pd.DataFrame | None) -> dict[str, Any] | None:
     """:func:`compare_test` as a JSON-able record (None without a table or with fewer than two subjects)."""
-    from sa_cli.errors import StatsError
-
     if table is None:
         return None
     try:
@@ -157,7 +158,7 @@ def load_configs(
     return cfg, rcfg
 
 
-def _describe(trials: Sequence[Any], attr: str) -> str:
+def _describe(trials: Sequence[Trial], attr: str) -> str:
     values = sorted({str(getattr(tr.info, attr)) for tr in trials})
     return "+".join(values)
 
@@ -173,7 +174,7 @@ def _fit_part_job(
 
 
 def fit_subjects(
-    training: Mapping[str, Sequence[Any]],
+    training: Mapping[str, Sequence[Trial]],
     cfg: InferenceConfig,
     rcfg: RationalityConfig,
     *,
@@ -218,7 +219,7 @@ def fit_subjects(
 
 
 def fit_beta_trials(
-    trials: Sequence[Any],
+    trials: Sequence[Trial],
     cfg: InferenceConfig | None = None,
     rcfg: RationalityConfig | None = None,
     *,
@@ -247,7 +248,7 @@ def fit_beta_trials(
     """
     cfg = cfg or InferenceConfig()
     rcfg = rcfg or RationalityConfig()
-    by_subject: dict[str, list[Any]] = {}
+    by_subject: dict[str, list[Trial]] = {}
     for tr in trials:
         by_subject.setdefault(str(tr.info.subject), []).append(tr)
     if subjects:
@@ -256,7 +257,7 @@ def fit_beta_trials(
         by_subject = {s: by_subject[s] for s in wanted if s in by_subject}
     else:
         skipped = []
-    training: dict[str, list[Any]] = {}
+    training: dict[str, list[Trial]] = {}
     for subject, items in sorted(by_subject.items()):
         train = [tr for tr in items if tr.info.stage == rcfg.stage]
         if not train:
@@ -299,7 +300,7 @@ def fit_beta_trials(
 
 
 def compare_subjects(
-    by_subject: Mapping[str, Sequence[Any]],
+    by_subject: Mapping[str, Sequence[Trial]],
     fits: Mapping[str, BetaFit],
     cfg: InferenceConfig,
     rcfg: RationalityConfig,
@@ -397,10 +398,6 @@ def run_fit_beta(
         FitBetaFailed: `strict` and a recording failed (a `LogFormatError`, exit code 2).
         SchemaError: nothing could be read or no subject fitted.
     """
-    from sa_cli.errors import ConfigError
-    from sa_cli.pipelines.replay import true_goal_from_final
-    from sa_cli.replay import expand_paths, load_many
-
     cfg = cfg or InferenceConfig()
     rcfg = rcfg or RationalityConfig()
     if true_goal not in ("recorded", "final"):
@@ -413,7 +410,7 @@ def run_fit_beta(
     files = expand_paths([Path(p) for p in paths])
     if not files:
         raise SchemaError("no recordings found in the given paths")
-    trials: list[Any] = []
+    trials: list[Trial] = []
     failures: list[tuple[str, str]] = []
     for i, f in enumerate(files):
         got, bad = load_many([f], topic_map=topic_map, rate=cfg.rate, cache_dir=cache_dir, use_cache=use_cache,
