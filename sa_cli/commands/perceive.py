@@ -188,7 +188,7 @@ def docking(
     from sa_cli.config import build_config, replace
     from sa_cli.outputs import check_writable
     from sa_cli.parallel import resolve
-    from sa_cli.pipelines.perceive import dock_clouds, plot_top_view, write_results
+    from sa_cli.pipelines.perceive import dock_clouds, write_results, write_top_views
 
     set_verbosity(quiet, verbose)
     ex = resolve(workers, executor_option(executor_kind, workers, scheduler))
@@ -211,16 +211,7 @@ def docking(
         write_results(records, out, config=cfg, force=force)
         info(f"wrote {out}")
     if png is not None:
-        def used(rec: dict) -> DockingConfig:  # the pose each cloud was docked with (stored, /tf or its floor)
-            return replace(cfg, camera_height=float(rec["camera_height"]), up_axis=tuple(rec["up_axis"]))
-
-        if len(raw) == 1 and png.suffix == ".png":
-            plot_top_view(raw[0][0], raw[0][1], used(records[0]), png, force=force)
-        else:
-            if png.suffix == ".png":
-                raise ConfigError("with several clouds --png must be a directory", png)
-            for (cloud, res), rec in zip(raw, records, strict=True):
-                plot_top_view(cloud, res, used(rec), png / f"{rec['cloud']}.png", force=force)
+        write_top_views(raw, records, cfg, png, force=force)
         info(f"wrote {png}")
     if json_out:
         print_records(records, failures)

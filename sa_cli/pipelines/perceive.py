@@ -324,6 +324,32 @@ def write_results(records: Sequence[dict[str, Any]], out: str | Path, *, config:
     raise ConfigError(f"output must end in .json or .csv, got {out.suffix!r}", out)
 
 
+def write_top_views(raw: Sequence[tuple[Cloud, DockingResult]], records: Sequence[dict[str, Any]], cfg: DockingConfig,
+                    png: str | Path, *, force: bool = False) -> Path:
+    """``--png``: the top view of one cloud (`png` ends in .png), or a directory of ``<cloud>.png``.
+
+    Each view is drawn with the pose its cloud was docked with (its record's camera height and up axis:
+    the config, a stored pose, `/tf` or its floor).
+
+    Raises:
+        ConfigError: several clouds and `png` ends in .png.
+        OutputExistsError: a PNG exists without `force`.
+    """
+    png = Path(png)
+
+    def used(rec: dict[str, Any]) -> DockingConfig:
+        return config_replace(cfg, camera_height=float(rec["camera_height"]), up_axis=tuple(rec["up_axis"]))
+
+    if len(raw) == 1 and png.suffix == ".png":
+        plot_top_view(raw[0][0], raw[0][1], used(records[0]), png, force=force)
+        return png
+    if png.suffix == ".png":
+        raise ConfigError("with several clouds --png must be a directory", png)
+    for (cloud, res), rec in zip(raw, records, strict=True):
+        plot_top_view(cloud, res, used(rec), png / f"{rec['cloud']}.png", force=force)
+    return png
+
+
 def plot_top_view(cloud: Cloud, res: DockingResult, cfg: DockingConfig, out: str | Path, *, force: bool = False,
                   title: str | None = None) -> Path:
     """Top view like dissertation Fig 5.6: points by height, surfaces, ADA boxes by status, headings."""
