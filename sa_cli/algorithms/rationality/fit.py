@@ -8,7 +8,7 @@ bootstrap interval (`bootstrap.bootstrap_interval`, the same estimator per repli
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
@@ -153,6 +153,44 @@ def _check_grid(grid: FloatArray, param_name: str) -> FloatArray:
     return g
 
 
+def _refine(
+    groups: Sequence[_Group[K]], offsets: IntArray, curves: Sequence[FloatArray], log_grid: FloatArray,
+    evaluator: RowEvaluator, rcfg: RationalityConfig, tick: Callable[[int], None],
+) -> dict[int, _Refinement]:
+    """Golden-section search on ln value for every group with trials, one engine pass per iteration.
+
+    Each group's bracket is the two grid cells around its grid minimum; `offsets` delimit each group's
+    rows (trials) in `evaluator`. Returns, per group index, the evaluated points and the result.
+    """
+    fit_ids = [i for i, g in enumerate(groups) if g.trials]
+    refined = {i: _Refinement() for i in fit_ids}
+    if not fit_ids:
+        return refined
+    j = np.array([int(np.argmin(curves[i])) for i in fit_ids], dtype=np.int64)
+    lo, hi = log_grid[np.maximum(j - 1, 0)], log_grid[np.minimum(j + 1, log_grid.size - 1)]
+
+    def objective(problems: IntArray, xs: FloatArray) -> FloatArray:
+        gis = [fit_ids[int(p)] for p in problems]
+        batch_rows = np.concatenate([np.arange(offsets[gi], offsets[gi + 1]) for gi in gis])
+        batch_vals = np.concatenate([np.full(len(groups[gi].trials), float(np.exp(x)))
+                                     for gi, x in zip(gis, xs, strict=True)])
+        s, c = evaluator(batch_rows, batch_vals, on_chunk=tick)
+        out = np.empty(len(gis))
+        pos = 0
+        for k, (gi, x) in enumerate(zip(gis, xs, strict=True)):
+            m = len(groups[gi].trials)
+            out[k] = float(mean_loss(s[pos:pos + m], c[pos:pos + m], rcfg.average))
+            refined[gi].xs.append(float(x))
+            refined[gi].sums.append(s[pos:pos + m].copy())
+            pos += m
+        return out
+
+    res = golden_section(lo, hi, objective, rcfg.xatol)
+    for k, gi in enumerate(fit_ids):
+        refined[gi].x, refined[gi].fun, refined[gi].nfev = float(res.x[k]), float(res.fun[k]), int(res.nfev[k])
+    return refined
+
+
 def fit_scalar(
     trials_by_group: Mapping[K, Sequence[Trial]],
     method: str,
@@ -216,31 +254,7 @@ def fit_scalar(
     ]
 
     # 2. golden-section refinement on ln value, every group's bracket in one array
-    fit_ids = [i for i, g in enumerate(groups) if g.trials]
-    refined = {i: _Refinement() for i in fit_ids} if rcfg.refine else {}
-    if refined:
-        j = np.array([int(np.argmin(curves[i])) for i in fit_ids], dtype=np.int64)
-        lo, hi = log_grid[np.maximum(j - 1, 0)], log_grid[np.minimum(j + 1, n_grid - 1)]
-
-        def objective(problems: IntArray, xs: FloatArray) -> FloatArray:
-            gis = [fit_ids[int(p)] for p in problems]
-            batch_rows = np.concatenate([np.arange(offsets[gi], offsets[gi + 1]) for gi in gis])
-            batch_vals = np.concatenate([np.full(len(groups[gi].trials), float(np.exp(x)))
-                                         for gi, x in zip(gis, xs, strict=True)])
-            s, c = evaluator(batch_rows, batch_vals, on_chunk=tick)
-            out = np.empty(len(gis))
-            pos = 0
-            for k, (gi, x) in enumerate(zip(gis, xs, strict=True)):
-                m = len(groups[gi].trials)
-                out[k] = float(mean_loss(s[pos:pos + m], c[pos:pos + m], rcfg.average))
-                refined[gi].xs.append(float(x))
-                refined[gi].sums.append(s[pos:pos + m].copy())
-                pos += m
-            return out
-
-        res = golden_section(lo, hi, objective, rcfg.xatol)
-        for k, gi in enumerate(fit_ids):
-            refined[gi].x, refined[gi].fun, refined[gi].nfev = float(res.x[k]), float(res.fun[k]), int(res.nfev[k])
+    refined = _refine(groups, offsets, curves, log_grid, evaluator, rcfg, tick) if rcfg.refine else {}
 
     # 3. assemble, bootstrap (the same estimator per replicate)
     out: dict[K, ScalarFit] = {}
