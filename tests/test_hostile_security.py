@@ -215,10 +215,10 @@ def test_ctrl_c_stops_simulate_study_and_leaves_no_study(tmp_path: Path, capsys,
     calls = []
 
     def interrupted(args: tuple) -> None:
-        calls.append(args[1].subject)
+        calls.append(args[1][0].subject)  # a chunk of subjects simulated together
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(study_mod, "_subject_job", interrupted)
+    monkeypatch.setattr(study_mod, "_subjects_job", interrupted)
     out = tmp_path / "study"
     code, _, err = sa(capsys, "simulate", "study", out, "--design", "small", "--subjects", "2", "--workers", "1")
     assert code == 130 and "interrupted" in err and "Traceback" not in err

@@ -33,6 +33,7 @@ import numpy as np
 import tomli_w
 
 from sa_cli.config import from_dict, load_toml, merge
+from sa_cli.data import IntArray
 from sa_cli.errors import ConfigError, SaError, SimulationError
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.replay.trial import GROUPS, INTERFACES, HumanPrediction, Trial, TrialInfo
@@ -40,10 +41,12 @@ from sa_cli.safe_names import safe_component
 from sa_cli.sim.kinematics import quat_from_rpy
 from sa_cli.sim.users import (
     TRAIT_NAMES,
+    Assistant,
     AssistStep,
     SubjectTraits,
     TrialSpec,
     UserConfig,
+    simulate_batch,
     simulate_trials,
 )
 
@@ -403,21 +406,23 @@ class OnlineAssistant:
         method: the online inference method (``rbii1``, ``rbii2``, ...), or one per spec (rows of
             different methods share one batch; each method's estimator sees only its rows).
         cfg: the `InferenceConfig` (blend and policy sections included).
-        beta: the subject's β (RBII-2).
+        beta: the subject's β (RBII-2), or one per spec (rows of several subjects share one batch).
     """
 
     def __init__(self, specs: Sequence[TrialSpec], method: str | Sequence[str], cfg: Any,
-                 beta: float | None = None) -> None:
+                 beta: float | Sequence[float] | None = None) -> None:
         from sa_cli.algorithms.blending import pad_goals
         from sa_cli.algorithms.inference.online import OnlineEstimator
 
         n = len(specs)
         self.goals, self.goal_mask = pad_goals([s.goals for s in specs])
         methods = [method] * n if isinstance(method, str) else list(method)
+        betas = None if beta is None else np.full(n, float(beta)) if isinstance(beta, (int, float)) \
+            else np.array([float(b) for b in beta])
         self.estimators = []
         for name in dict.fromkeys(methods):
             rows = np.flatnonzero(np.array(methods) == name)
-            params = {"beta": np.full(rows.size, float(beta))} if beta is not None and name == "rbii2" else None
+            params = {"beta": betas[rows]} if betas is not None and name == "rbii2" else None
             est = OnlineEstimator(self.goals[rows], self.goal_mask[rows], cfg=cfg, method=name, params=params)
             self.estimators.append((rows, est))
         self.cfg = cfg
@@ -617,36 +622,71 @@ def simulate_subject(
     Returns:
         The subject's traits, β, recordings written and Likert rows.
     """
+    return simulate_subjects(design, [slot], [seed], fmt=fmt, storage=storage, out_dir=out_dir, force=force,
+                             keep_trials=keep_trials, study_seed=study_seed)[0]
+
+
+def simulate_subjects(
+    design: Mapping[str, Any], slots: Sequence[SubjectSlot], seeds: Sequence[np.random.SeedSequence], *,
+    fmt: str = "mcap", storage: str = "mcap", out_dir: str | Path | None = None, force: bool = False,
+    keep_trials: bool = False, study_seed: int = 0,
+) -> list[SubjectResult]:
+    """`simulate_subject` of several subjects of one interface, their trials in shared lock-step batches.
+
+    Every subject draws from its own seed, so each result is the one `simulate_subject` gives alone;
+    running them together pays the per-step cost of the simulation once for all (the training batches
+    together, then β* per subject, then the assisted batches together).
+
+    Raises:
+        SimulationError: subjects of different interfaces.
+    """
     ucfg = user_config(design)
     icfg = inference_config(design)
-    ss = seed.spawn(8)
-    rng_traits, rng_train, rng_likert, rng_obs, rng_plan = (np.random.default_rng(s) for s in ss[:5])
-    traits = draw_traits(design, slot, rng_traits)
     ext = _extension(fmt)
     proto = design["protocol"]
+    streams = [seed.spawn(8) for seed in seeds]
+    # per subject: traits, training, Likert, observers, plan (trial orders), then the assisted batch
+    rngs = [[np.random.default_rng(s) for s in ss[:5]] for ss in streams]
+    traits = [draw_traits(design, slot, r[0]) for slot, r in zip(slots, rngs, strict=True)]
 
-    training = simulate_trials(traits, trial_specs(design, traits, "training", "none", rng_plan, ext), ucfg,
-                               rng_train)
-    if "rbii2" in proto["assistance"]:  # β* is needed online only by RBII-2
-        beta, fitted = fit_subject_beta(training, design)
-    else:
-        beta, fitted = float(icfg.rbii.beta), False
-    trials: list[Trial] = list(training)
+    training = simulate_batch([(tr, trial_specs(design, tr, "training", "none", r[4], ext), r[1])
+                               for tr, r in zip(traits, rngs, strict=True)], ucfg)
+    betas: list[tuple[float, bool]] = [
+        fit_subject_beta(tt, design) if "rbii2" in proto["assistance"] else (float(icfg.rbii.beta), False)
+        for tt in training]  # β* is needed online only by RBII-2
     conditions = list(proto["assistance"])
-    shared = [a for a in conditions if a != "none"]
-    if slot.index % 2 == 1 and len(shared) > 1:  # counterbalance the order of the shared conditions
-        shared = shared[::-1]
-    ordered = (["none"] if "none" in conditions else []) + shared
-    # Every condition's trials run in one lock-step batch; each online method drives its own rows.
-    specs: list[TrialSpec] = []
-    for assistance in ordered:
-        stage = "teleop" if assistance == "none" else "shared"
-        specs.extend(trial_specs(design, traits, stage, assistance, rng_plan, ext))
-    shared_rows = np.array([i for i, sp in enumerate(specs) if sp.info.assistance != "none"], dtype=np.int64)
-    groups = [] if shared_rows.size == 0 else [(shared_rows, OnlineAssistant(
-        [specs[i] for i in shared_rows], [specs[i].info.assistance for i in shared_rows], icfg, beta))]
-    trials.extend(simulate_trials(traits, specs, ucfg, np.random.default_rng(ss[5]), assistants=groups))
+    batches: list[tuple[SubjectTraits, list[TrialSpec], np.random.Generator]] = []
+    for slot, tr, r, ss in zip(slots, traits, rngs, streams, strict=True):
+        shared = [a for a in conditions if a != "none"]
+        if slot.index % 2 == 1 and len(shared) > 1:  # counterbalance the order of the shared conditions
+            shared = shared[::-1]
+        ordered = (["none"] if "none" in conditions else []) + shared
+        # Every condition's trials run in one lock-step batch; each online method drives its own rows.
+        specs: list[TrialSpec] = []
+        for assistance in ordered:
+            stage = "teleop" if assistance == "none" else "shared"
+            specs.extend(trial_specs(design, tr, stage, assistance, r[4], ext))
+        batches.append((tr, specs, np.random.default_rng(ss[5])))
+    all_specs = [spec for _, specs, _ in batches for spec in specs]
+    row_beta = [beta for (beta, _), (_, specs, _) in zip(betas, batches, strict=True) for _ in specs]
+    shared_rows = np.array([i for i, sp in enumerate(all_specs) if sp.info.assistance != "none"], dtype=np.int64)
+    groups: list[tuple[IntArray, Assistant]] = [] if shared_rows.size == 0 else [(shared_rows, OnlineAssistant(
+        [all_specs[i] for i in shared_rows], [all_specs[i].info.assistance for i in shared_rows], icfg,
+        [row_beta[i] for i in shared_rows]))]
+    assisted = simulate_batch(batches, ucfg, groups)
+    return [
+        _finish_subject(design, slot, tr, beta, fitted, list(tt) + list(at), r[2], r[3], fmt=fmt, storage=storage,
+                        out_dir=out_dir, force=force, keep_trials=keep_trials, study_seed=study_seed)
+        for slot, tr, (beta, fitted), tt, at, r in zip(slots, traits, betas, training, assisted, rngs, strict=True)
+    ]
 
+
+def _finish_subject(
+    design: Mapping[str, Any], slot: SubjectSlot, traits: SubjectTraits, beta: float, fitted: bool,
+    trials: list[Trial], rng_likert: np.random.Generator, rng_obs: np.random.Generator, *, fmt: str, storage: str,
+    out_dir: str | Path | None, force: bool, keep_trials: bool, study_seed: int,
+) -> SubjectResult:
+    """A simulated subject's observers, clock, Likert answers and recordings."""
     hi = design.get("human_inference", {})
     if hi.get("enabled", False):
         observers = draw_observers(int(hi["observers"]), study_seed)
@@ -679,10 +719,27 @@ def simulate_subject(
     return SubjectResult(traits, beta, fitted, files, likert, len(trials), trials if keep_trials else None)
 
 
-def _subject_job(args: tuple[Any, ...]) -> SubjectResult:
-    design, slot, seed, fmt, storage, out_dir, force, study_seed = args
-    return simulate_subject(design, slot, seed, fmt=fmt, storage=storage, out_dir=out_dir, force=force,
-                            study_seed=study_seed)
+#: Subjects simulated together (one lock-step batch, one task of the executor): the per-step Python cost of
+#: the simulation is paid once per chunk. Chunks never mix interfaces and do not depend on the workers.
+CHUNK_SUBJECTS = 8
+
+
+def subject_chunks(slots: Sequence[SubjectSlot], size: int = CHUNK_SUBJECTS) -> list[list[SubjectSlot]]:
+    """The slots split by interface (in order of first appearance) into near-equal runs of at most `size`."""
+    by_interface: dict[str, list[SubjectSlot]] = {}
+    for slot in slots:
+        by_interface.setdefault(slot.interface, []).append(slot)
+    chunks: list[list[SubjectSlot]] = []
+    for group in by_interface.values():
+        k = math.ceil(len(group) / size)
+        chunks.extend(group[j * len(group) // k:(j + 1) * len(group) // k] for j in range(k))
+    return chunks
+
+
+def _subjects_job(args: tuple[Any, ...]) -> list[SubjectResult]:
+    design, slots, seeds, fmt, storage, out_dir, force, study_seed = args
+    return simulate_subjects(design, slots, seeds, fmt=fmt, storage=storage, out_dir=out_dir, force=force,
+                             study_seed=study_seed)
 
 
 @dataclass
@@ -735,7 +792,7 @@ def simulate_study(
         executor: where to simulate instead (`sa_cli.parallel`; one task per subject). On a remote dask
             scheduler `out` must be a folder the workers share: each subject writes its own recordings.
         force: overwrite existing outputs.
-        on_progress: called with 1 after each subject.
+        on_progress: called with the number of subjects done as each chunk of them finishes.
 
     Returns:
         A `StudyResult`.
@@ -766,11 +823,20 @@ def simulate_study(
     # The study is built in a hidden sibling and renamed onto `out` when complete: an interrupted or
     # failed run leaves no half study that `sa infer replay` could take for a whole one.
     with run_directory(out, force) as tmp:
-        jobs = [(eff, s, seeds[s.index], fmt, storage, str(tmp), True, seed) for s in slots]
+        chunks = subject_chunks(slots)
+        jobs = [(eff, chunk, [seeds[s.index] for s in chunk], fmt, storage, str(tmp), True, seed) for chunk in chunks]
         (tmp / "logs").mkdir(parents=True, exist_ok=True)
-        # slots are numbered in order, so results in job order are results by subject index
-        done: list[SubjectResult] = map_ordered(_subject_job, jobs, ex, on_done=on_progress,
-                                                mp_context=mp.get_context("spawn"))
+        sizes = iter([len(c) for c in chunks])  # near-equal: progress advances by a chunk's size as one finishes
+
+        def chunk_done(_n: int) -> None:
+            if on_progress is not None:
+                on_progress(next(sizes, 0))
+
+        results: list[list[SubjectResult]] = map_ordered(_subjects_job, jobs, ex, on_done=chunk_done,
+                                                         mp_context=mp.get_context("spawn"))
+        by_index = {s.index: r for chunk, rs in zip(chunks, results, strict=True)
+                    for s, r in zip(chunk, rs, strict=True)}
+        done = [by_index[s.index] for s in slots]
         files = [f for r in done for f in r.files]
         repeated = sorted({f for f in files if files.count(f) > 1})
         if repeated:

@@ -276,26 +276,55 @@ def interface_model(interface: str, cfg: UserConfig) -> InterfaceModel:
 
 
 @dataclass(frozen=True)
+class RowTraits:
+    """The subjects' traits row by row (B,): a batch may hold several subjects (of one interface).
+
+    Attributes: those of `SubjectTraits` that the steps use (see there).
+    """
+
+    reaction_s: FloatArray
+    switch_s: FloatArray
+    deadband: FloatArray
+    tremor: FloatArray
+    speed: FloatArray
+    approach_s: FloatArray
+    snp_soft: FloatArray
+    snp_hard: FloatArray
+    snp_sd: FloatArray
+
+    @classmethod
+    def of(cls, traits: Sequence[SubjectTraits], counts: Sequence[int]) -> RowTraits:
+        """`counts[i]` rows of `traits[i]`, in order."""
+        def rows(name: str) -> FloatArray:
+            return np.repeat(np.array([float(getattr(tr, name)) for tr in traits]), counts)
+
+        return cls(rows("reaction_s"), rows("switch_s"), rows("deadband"), rows("tremor"), rows("speed"),
+                   rows("approach_s"), rows("snp_soft"), rows("snp_hard"), rows("snp_sd"))
+
+
+@dataclass(frozen=True)
 class NoiseModel:
-    """The subject's noise processes, per step of length dt.
+    """The subjects' noise processes per step of length dt, row by row.
 
     Attributes:
-        rho: AR(1) coefficient of the direction perturbation, exp(−dt / noise_tau_s); `innov` = √(1 − ρ²).
-        sigma: RMS angle of the intended direction (rad).
+        rho: (B,) AR(1) coefficient of the direction perturbation, exp(−dt / noise_tau_s); `innov` = √(1 − ρ²).
+        sigma: (B,) RMS angle of the intended direction (rad).
         rho_lapse: AR(1) coefficient of the log-scale of heavy-tailed noise, exp(−dt / noise_tail_tau_s).
         tail: σ of that log-normal scale (`UserConfig.noise_tail`; 0: Gaussian-like).
     """
 
-    rho: float
-    innov: float
-    sigma: float
+    rho: FloatArray
+    innov: FloatArray
+    sigma: FloatArray
     rho_lapse: float
     tail: float
 
     @classmethod
-    def of(cls, traits: SubjectTraits, cfg: UserConfig) -> NoiseModel:
-        rho = math.exp(-cfg.dt / max(traits.noise_tau_s, 1e-6))
-        return cls(rho, math.sqrt(1.0 - rho**2), math.radians(traits.noise_deg),
+    def of(cls, traits: Sequence[SubjectTraits], counts: Sequence[int], cfg: UserConfig) -> NoiseModel:
+        """`counts[i]` rows of `traits[i]`, in order."""
+        rho = [math.exp(-cfg.dt / max(tr.noise_tau_s, 1e-6)) for tr in traits]
+        return cls(np.repeat(np.array(rho), counts), np.repeat(np.array([math.sqrt(1.0 - r**2) for r in rho]), counts),
+                   np.repeat(np.array([math.radians(tr.noise_deg) for tr in traits]), counts),
                    math.exp(-cfg.dt / cfg.noise_tail_tau_s), cfg.noise_tail)
 
 
@@ -363,19 +392,19 @@ class UserState:
     lapse: FloatArray
 
 
-def initial_state(goal: IntArray, traits: SubjectTraits, rng: np.random.Generator) -> UserState:
+def initial_state(goal: IntArray, rt: RowTraits, rngs: Sequence[tuple[np.random.Generator, int]]) -> UserState:
     """Users at the start of their trials: in mode 0, reacting, with the noise processes drawn.
 
-    Draws, in this order: noise (B, 6), tremor (B, 6), pressure (B,), lapse (B,).
+    Each subject's generator draws for its rows (`rngs`: (generator, rows), in row order), in this order:
+    noise (b, 6), tremor (b, 6), pressure (b,), lapse (b,).
     """
     b = int(goal.shape[0])
-    noise = rng.standard_normal((b, 6))
-    tremor = rng.standard_normal((b, 6))
-    pressure = rng.standard_normal(b)
-    lapse = rng.standard_normal(b)
+    draws = [(rng.standard_normal((n, 6)), rng.standard_normal((n, 6)), rng.standard_normal(n), rng.standard_normal(n))
+             for rng, n in rngs]
+    noise, tremor, pressure, lapse = (_rows([d[j] for d in draws]) for j in range(4))
     return UserState(
         goal=goal.copy(), changed=np.zeros(b, dtype=bool), mode=np.zeros(b, dtype=np.int64),
-        busy_until=np.full(b, traits.reaction_s), target=np.full(b, -1, dtype=np.int64), press_t0=np.zeros(b),
+        busy_until=rt.reaction_s.copy(), target=np.full(b, -1, dtype=np.int64), press_t0=np.zeros(b),
         held=np.zeros(b, dtype=bool), fresh=np.ones(b, dtype=bool), last_arrival=np.full(b, -np.inf),
         resist_until=np.full(b, -np.inf), pull=np.zeros((b, 6)), active=np.ones(b, dtype=bool),
         reached=np.zeros(b, dtype=bool), reached_t=np.full(b, np.nan), n_steps=np.zeros(b, dtype=np.int64),
@@ -400,7 +429,7 @@ class StepDraws:
 
 
 def draw_step(rng: np.random.Generator, b: int) -> StepDraws:
-    """One step's draws, in this order: noise, tremor (B, 6); pressure, hard, idle, lapse (B,)."""
+    """One step's draws, in this order: noise, tremor (b, 6); pressure, hard, idle, lapse (b,)."""
     noise = rng.standard_normal((b, 6))
     tremor = rng.standard_normal((b, 6))
     pressure = rng.standard_normal(b)
@@ -408,6 +437,19 @@ def draw_step(rng: np.random.Generator, b: int) -> StepDraws:
     idle = rng.standard_normal(b)
     lapse = rng.standard_normal(b)
     return StepDraws(noise, tremor, pressure, hard, idle, lapse)
+
+
+def draw_steps(rngs: Sequence[tuple[np.random.Generator, int]]) -> StepDraws:
+    """`draw_step` of each subject's generator for its rows ((generator, rows), in row order), stacked."""
+    if len(rngs) == 1:
+        return draw_step(*rngs[0])
+    parts = [draw_step(rng, n) for rng, n in rngs]
+    return StepDraws(*(_rows([getattr(d, f) for d in parts]) for f in ("noise", "tremor", "pressure", "hard", "idle",
+                                                                        "lapse")))
+
+
+def _rows(arrays: Sequence[FloatArray]) -> FloatArray:
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays, axis=0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,7 +465,7 @@ def advance_noise(s: UserState, draws: StepDraws, nm: NoiseModel) -> UserState:
     """
     return replace(
         s,
-        noise=nm.rho * s.noise + nm.innov * draws.noise,
+        noise=nm.rho[:, None] * s.noise + nm.innov[:, None] * draws.noise,
         tremor=0.5 * s.tremor + math.sqrt(0.75) * draws.tremor,
         pressure=0.7 * s.pressure + math.sqrt(0.51) * draws.pressure,
         lapse=nm.rho_lapse * s.lapse + math.sqrt(1.0 - nm.rho_lapse**2) * draws.lapse,
@@ -436,7 +478,7 @@ def weighted_error(x: FloatArray, q: FloatArray, goals: FloatArray, goal: IntArr
     return pose_error(x, q, goals[np.arange(goal.shape[0]), goal]) * weights
 
 
-def change_of_intent(s: UserState, err_w: FloatArray, batch: TrialBatch, t: float, reaction_s: float
+def change_of_intent(s: UserState, err_w: FloatArray, batch: TrialBatch, t: float, reaction_s: FloatArray
                      ) -> tuple[UserState, BoolArray]:
     """Step 2 — change of intent: once a user has covered `change_at` of the way toward its first goal.
 
@@ -583,7 +625,7 @@ class Presses:
 
 
 def press_switches(s: UserState, choice: ModeChoice, live: BoolArray, t: float, im: InterfaceModel,
-                   cfg: UserConfig, switch_s: float) -> tuple[UserState, Presses]:
+                   cfg: UserConfig, switch_s: FloatArray) -> tuple[UserState, Presses]:
     """Step 6 — switching: one press per mode passed, `switch_s` each, the shortest way round the cycle.
 
     A press is held for `press_hold_s`. When a period is over and the user is in its target mode, it
@@ -654,7 +696,7 @@ class Command:
 
 
 def snp_command(c: FloatArray, s: UserState, presses: Presses, status: GoalStatus, draws: StepDraws,
-                traits: SubjectTraits, im: InterfaceModel) -> Command:
+                traits: RowTraits, im: InterfaceModel) -> Command:
     """Step 8 (Sip-N-Puff) — a soft puff (+) or sip (−) along the mode's DoF in the sign of the intent.
 
     The raw pressure is the soft level (`snp_soft` of the soft band, fluctuating by `snp_sd`), a hard
@@ -692,7 +734,7 @@ def snp_command(c: FloatArray, s: UserState, presses: Presses, status: GoalStatu
 
 
 def joystick_command(c: FloatArray, s: UserState, choice: ModeChoice, presses: Presses, head: Heading,
-                     status: GoalStatus, traits: SubjectTraits, im: InterfaceModel, cfg: UserConfig) -> Command:
+                     status: GoalStatus, traits: RowTraits, im: InterfaceModel, cfg: UserConfig) -> Command:
     """Step 8 (joystick) — a deflection along the intended direction within the active mode.
 
     Magnitude ∝ the error left (÷ `approach_s` × the mode's full speed), within [`min_deflection`,
@@ -707,13 +749,15 @@ def joystick_command(c: FloatArray, s: UserState, choice: ModeChoice, presses: P
     push = np.minimum(cfg.resist_deflection, r_cur / (cfg.resist_approach_s * im.v_mode_w[mode]))
     mag = np.where(head.resisting, np.maximum(mag, push), mag)
     defl = c_hat * mag[:, None]
-    defl = defl + traits.tremor * np.where(mode_mask, s.tremor, 0.0)
-    defl = np.where(np.abs(defl) < traits.deadband, 0.0, np.clip(defl, -1.0, 1.0))
+    tremor, deadband = traits.tremor[:, None], traits.deadband[:, None]
+    defl = defl + tremor * np.where(mode_mask, s.tremor, 0.0)
+    defl = np.where(np.abs(defl) < deadband, 0.0, np.clip(defl, -1.0, 1.0))
     defl = np.where((presses.moving & (c_norm > 1e-12))[:, None], defl, 0.0)
-    if traits.tremor > 0:
-        idle = live & ~presses.moving & ~pressing
-        shake = traits.tremor * np.where(mode_mask, s.tremor, 0.0)
-        shake = np.where(np.abs(shake) < traits.deadband, 0.0, shake)
+    trembling = traits.tremor > 0
+    if trembling.any():
+        idle = live & ~presses.moving & ~pressing & trembling
+        shake = tremor * np.where(mode_mask, s.tremor, 0.0)
+        shake = np.where(np.abs(shake) < deadband, 0.0, shake)
         defl = np.where(idle[:, None], shake, defl)
     u_h = defl * im.v_dof
     rows = np.arange(mode.shape[0])
@@ -821,7 +865,7 @@ def simulate_trials(
     `advance_noise`, `weighted_error` (perceive), `change_of_intent`, `goal_status`, `resistance`,
     `choose_mode`, `press_switches`, `steering_direction` + `intended_direction`, `snp_command` or
     `joystick_command`, `blend_assistance`, logging, `end_step`, then the end effector integrates
-    the executed twist (`EndEffector.step`).
+    the executed twist (`EndEffector.step`). `simulate_batch` runs several subjects at once.
 
     Args:
         traits: the subject.
@@ -843,36 +887,70 @@ def simulate_trials(
     """
     if not specs:
         return []
-    groups = [(np.arange(len(specs)), assistant)] if assistant is not None else [
-        (np.asarray(i, dtype=np.int64), a) for i, a in assistants]
+    groups = [(np.arange(len(specs)), assistant)] if assistant is not None else list(assistants)
+    return simulate_batch([(traits, specs, rng)], cfg, groups)[0]
+
+
+def simulate_batch(
+    subjects: Sequence[tuple[SubjectTraits, list[TrialSpec], np.random.Generator]],
+    cfg: UserConfig,
+    assistants: Sequence[tuple[IntArray, Assistant]] = (),
+) -> list[list[Trial]]:
+    """Simulate the trials of several subjects (one interface) in one lock-step batch.
+
+    Rows are the subjects' specs one after the other; each subject's generator draws for its own rows
+    only, so every subject's trials are those `simulate_trials` gives it alone (the per-step Python cost
+    is paid once for the whole batch).
+
+    Args:
+        subjects: (traits, specs, rng) per subject.
+        cfg: user-model and interface parameters (shared).
+        assistants: (row indices into the concatenated specs, assistant) pairs; other rows are teleoperated.
+
+    Returns:
+        Per subject, its trials in the order of its specs (see `simulate_trials`).
+
+    Raises:
+        SimulationError: subjects of different interfaces, or inconsistent specs.
+    """
+    parts = [(tr, sp, rng) for tr, sp, rng in subjects if sp]
+    if not parts:
+        return [[] for _ in subjects]
+    interfaces = {tr.interface for tr, _, _ in parts}
+    if len(interfaces) > 1:
+        raise SimulationError(f"one lock-step batch needs one interface, got {', '.join(sorted(interfaces))}")
+    specs = [spec for _, sp, _ in parts for spec in sp]
+    counts = [len(sp) for _, sp, _ in parts]
+    rngs = [(rng, n) for (_, _, rng), n in zip(parts, counts, strict=True)]
+    groups = [(np.asarray(i, dtype=np.int64), a) for i, a in assistants]
     assisted = np.zeros(len(specs), dtype=bool)
     for idx, _ in groups:
         assisted[idx] = True
-    im = interface_model(traits.interface, cfg)
-    nm = NoiseModel.of(traits, cfg)
-    bsz = len(specs)
+    im = interface_model(parts[0][0].interface, cfg)
+    rt = RowTraits.of([tr for tr, _, _ in parts], counts)
+    nm = NoiseModel.of([tr for tr, _, _ in parts], counts, cfg)
     n_steps_max = int(round(cfg.max_trial_s * cfg.rate_hz)) + 2
-    for sp in specs:
-        if sp.goals.ndim != 2 or sp.goals.shape[1] != 7:
-            raise SimulationError(f"trial {sp.trial_id}: goals must be (G, 7)")
-    goals, _ = pad_goals([sp.goals for sp in specs])
-    first = np.array([sp.goal for sp in specs], dtype=np.int64)
-    ee = EndEffector(np.stack([sp.start[:3] for sp in specs]), np.stack([sp.start[3:7] for sp in specs]))
+    for spec in specs:
+        if spec.goals.ndim != 2 or spec.goals.shape[1] != 7:
+            raise SimulationError(f"trial {spec.trial_id}: goals must be (G, 7)")
+    goals, _ = pad_goals([spec.goals for spec in specs])
+    first = np.array([spec.goal for spec in specs], dtype=np.int64)
+    ee = EndEffector(np.stack([spec.start[:3] for spec in specs]), np.stack([spec.start[3:7] for spec in specs]))
     e0 = np.maximum(np.linalg.norm(weighted_error(ee.x, ee.q, goals, first, im.weights), axis=1), 1e-9)
-    batch = TrialBatch(goals, np.array([sp.change_to for sp in specs], dtype=np.int64),
-                       np.array([sp.change_at for sp in specs], dtype=float), e0)
-    buf = _Buffers(bsz, n_steps_max, goals.shape[1], im.n_axes, im.n_buttons)
+    batch = TrialBatch(goals, np.array([spec.change_to for spec in specs], dtype=np.int64),
+                       np.array([spec.change_at for spec in specs], dtype=float), e0)
+    buf = _Buffers(len(specs), n_steps_max, goals.shape[1], im.n_axes, im.n_buttons)
     changes: list[list[GoalChange]] = [[] for _ in specs]
-    s = initial_state(first, traits, rng)
+    s = initial_state(first, rt, rngs)
 
     for k in range(n_steps_max):
         t = k / cfg.rate_hz
-        draws = draw_step(rng, bsz)
+        draws = draw_steps(rngs)
         s = advance_noise(s, draws, nm)
         buf.x[:, k], buf.q[:, k], buf.mode[:, k] = ee.x, ee.q, s.mode
         err_w = weighted_error(ee.x, ee.q, goals, s.goal, im.weights)
         before = s
-        s, chg = change_of_intent(s, err_w, batch, t, traits.reaction_s)
+        s, chg = change_of_intent(s, err_w, batch, t, rt.reaction_s)
         if chg.any():
             for i in np.flatnonzero(chg):
                 names = specs[i].goal_names
@@ -882,13 +960,13 @@ def simulate_trials(
         status = goal_status(err_w, im.weights, cfg, s.active, s.reached)
         s, head = resistance(s, err_w, status.live, t, im.weights, cfg)
         s, choice = choose_mode(s, err_w, head, status.live, t, im, cfg)
-        s, presses = press_switches(s, choice, status.live, t, im, cfg, traits.switch_s)
+        s, presses = press_switches(s, choice, status.live, t, im, cfg, rt.switch_s)
         mode_mask = im.masks[s.mode]
         c = np.where(mode_mask, intended_direction(steering_direction(head, im.snp), s.noise, s.lapse, nm), 0.0)
         if im.snp:
-            cmd = snp_command(c, s, presses, status, draws, traits, im)
+            cmd = snp_command(c, s, presses, status, draws, rt, im)
         else:
-            cmd = joystick_command(c, s, choice, presses, head, status, traits, im, cfg)
+            cmd = joystick_command(c, s, choice, presses, head, status, rt, im, cfg)
         u_robot, assist = blend_assistance(ee.x, ee.q, cmd.u_h, mode_mask, status.live, s.active, groups)
         buf.record(k, cmd, raw_buttons(chg, presses, im), u_robot, assist)
         s = end_step(s, status, cmd, u_robot - cmd.u_h, k, t)
@@ -896,12 +974,19 @@ def simulate_trials(
         if not s.active.any():
             break
 
-    lay = layout(traits.interface)
-    return [
+    lay = layout(parts[0][0].interface)
+    trials = [
         _to_trial(i, specs[i], buf, int(s.n_steps[i]), float(s.reached_t[i]), changes[i], lay, cfg,
                   bool(assisted[i]))
-        for i in range(bsz)
+        for i in range(len(specs))
     ]
+    out: list[list[Trial]] = []
+    start = 0
+    for _, sp, _ in subjects:
+        n = len(sp)
+        out.append(trials[start:start + n])
+        start += n
+    return out
 
 
 def _to_trial(
