@@ -200,7 +200,7 @@ def score_grasps(
 
     Example: sa perceive score-grasps --n 100 --seed 7 --min-accuracy 0.9 --min-grasp-set 1
     """
-    from sa_cli.outputs import check_writable, write_json, write_table
+    from sa_cli.outputs import check_writable, write_table
     from sa_cli.pipelines import perceive_grasps as pg
 
     set_verbosity(quiet, verbose)
@@ -222,8 +222,8 @@ def score_grasps(
             mlp, n_train = pg.train_mlp(train_n, train_seed, cfg.primitives, on_progress=advance)
         info(f"trained the MLP on {n_train} objects of {train_n} scenes (seed {train_seed})")
         if save_model is not None:
-            write_json(save_model, {"model": mlp.to_dict(), "train_n": train_n, "train_seed": train_seed,
-                                    "primitives": cfg.primitives}, force)
+            pg.save_mlp(save_model, mlp, train_n=train_n, train_seed=train_seed, primitives=cfg.primitives,
+                        force=force)
     elif model is not None:
         mlp = pg.load_mlp(model)
     total = n if scenes is None else len(list(Path(scenes).glob("objects_*.npz")))

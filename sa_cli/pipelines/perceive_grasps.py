@@ -47,6 +47,7 @@ __all__ = [
     "FORMAT",
     "default_mlp",
     "load_mlp",
+    "save_mlp",
     "cloud_record",
     "grasp_clouds",
     "descriptor_record",
@@ -421,6 +422,17 @@ def train_mlp(
     if len(set(labels)) < 2:
         raise ConfigError("training scenes hold fewer than two primitive classes")
     return MlpModel.train(np.stack(feats), labels, seed=mlp_seed), len(labels)
+
+
+def save_mlp(path: str | Path, model: MlpModel, *, train_n: int, train_seed: int, primitives: PrimitiveConfig,
+             force: bool = False) -> Path:
+    """Write a trained MLP as JSON (``--save-model``; read back by `load_mlp`) with how it was trained.
+
+    Raises:
+        OutputExistsError: `path` exists without `force`.
+    """
+    return write_json(path, {"model": model.to_dict(), "train_n": train_n, "train_seed": train_seed,
+                             "primitives": primitives}, force)
 
 
 def write_model_module(model: MlpModel, path: str | Path, note: str = "") -> Path:
