@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from sa_cli import __version__
-from sa_cli.errors import OutputExistsError, SaError, SchemaError
+from sa_cli.errors import IncompleteRunError, OutputExistsError, SaError, SchemaError
 
 PARQUET_SUFFIXES = (".parquet", ".pq")
 
@@ -342,8 +342,6 @@ def require_complete(run: str | Path, what: str = "run directory") -> Path:
     Raises:
         SchemaError: `run` is not a folder. IncompleteRunError: it has no manifest.json.
     """
-    from sa_cli.errors import IncompleteRunError, SchemaError
-
     run = Path(run)
     if not run.is_dir():
         raise SchemaError(f"not a {what} (no such folder)", run)
