@@ -147,7 +147,9 @@ def read_run_info(run: Path) -> JsonDict:
             raise SchemaError(f"no {key}", path)
         v = info[key]
         try:
-            times[key] = float(v)  # type: ignore[arg-type]  # a YAML scalar of any type: float() decides
+            if not isinstance(v, (int, float, str)):
+                raise TypeError(type(v).__name__)
+            times[key] = float(v)
         except (TypeError, ValueError):
             raise SchemaError(f"{key} is not a number: {v!r}", path) from None
     info |= times

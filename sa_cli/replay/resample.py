@@ -40,9 +40,9 @@ class ReplayConfig:
     def validate(self) -> None:
         """Raises ConfigError for a negative rate/timeout or an unknown time source."""
         if not np.isfinite(self.rate) or self.rate < 0:
-            raise ConfigError(f"replay.rate must be >= 0 Hz, got {self.rate}")
+            raise ConfigError(f"replay.rate must be a finite number >= 0 Hz, got {self.rate}")
         if not 0 < self.command_timeout < float("inf"):
-            raise ConfigError(f"replay.command_timeout must be > 0 s, got {self.command_timeout}")
+            raise ConfigError(f"replay.command_timeout must be a finite number > 0 s, got {self.command_timeout}")
         if self.snap_ns < 0:
             raise ConfigError("replay.snap_ns must be >= 0")
         if self.time_source not in ("header", "log"):

@@ -322,7 +322,7 @@ def _row(col: Column, i: int) -> tuple[object, ...]:
 def _trial_info(values: Mapping[str, object]) -> TrialInfo:
     """`TrialInfo` from a map's [defaults] (+ file-name fields): keys are TrialInfo's (checked at load),
     values as the TOML file wrote them."""
-    return TrialInfo(**values)  # type: ignore[arg-type]  # TOML values: TrialInfo.validate checks them
+    return TrialInfo(**values)  # type: ignore[arg-type]  # TOML values, passed as the map wrote them
 
 
 def _info_from_row(cols: ColumnTable, i: int) -> tuple[TrialInfo, str, tuple[str, ...]]:
