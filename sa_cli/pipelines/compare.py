@@ -18,8 +18,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sa_cli.algorithms.inference import METHODS
 from sa_cli.errors import ConfigError, SchemaError
 from sa_cli.outputs import check_writable, read_table, write_manifest, write_table
+from sa_cli.stats.intent_eval import evaluate
 
 
 @dataclass
@@ -51,8 +53,6 @@ def _read(run: Path, name: str) -> pd.DataFrame:
 
 
 def _probabilistic(method: str) -> bool:
-    from sa_cli.algorithms.inference import METHODS
-
     m = METHODS.get(method)
     return True if m is None else bool(m.probabilistic)
 
@@ -149,8 +149,6 @@ def evaluate_run(
         ConfigError: bad fold count or fewer than two participants.
         OutputExistsError: the output folder exists and not `force`.
     """
-    from sa_cli.stats.intent_eval import evaluate
-
     run = Path(run)
     beliefs, predictions = _read(run, "beliefs.parquet"), _read(run, "predictions.parquet")
     trials = _read(run, "trials.parquet")
