@@ -24,8 +24,9 @@ import numpy as np
 from sa_cli.algorithms.inference.config import ARGALL_COMMANDS
 from sa_cli.algorithms.inference.peers import confusion_from_prompts
 from sa_cli.errors import ConfigError, LogFormatError, SaError
-from sa_cli.outputs import write_json
+from sa_cli.outputs import check_writable, write_json
 from sa_cli.parallel import Progress
+from sa_cli.replay import read_messages
 
 CONFUSION_FORMAT = "sa-confusion/1"
 
@@ -145,8 +146,6 @@ def session_pairs(path: str | Path, cfg: CalibrationConfig) -> tuple[list[str], 
     Raises:
         LogFormatError: unreadable recording, or no prompts / no registered labels on the topics.
     """
-    from sa_cli.replay import read_messages
-
     names = dict(cfg.labels)
     prompts: list[tuple[int, str]] = []
     registered: list[tuple[int, str]] = []
@@ -219,8 +218,6 @@ def confusion_tables(
         ConfigError: `subjects` does not match `paths`; no recording could be used.
         OutputExistsError: `out` exists without `force`.
     """
-    from sa_cli.outputs import check_writable
-
     cfg = cfg or CalibrationConfig()
     cfg.validate()
     out = check_writable(out, force)
