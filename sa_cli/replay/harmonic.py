@@ -37,6 +37,7 @@ from sa_cli.errors import LogFormatError, SchemaError
 from sa_cli.replay import resample as rs
 from sa_cli.replay.mcap_io import RawTopic
 from sa_cli.replay.recording import DecodedTopic, Recording, TopicInfo
+from sa_cli.replay.resample import Clock
 from sa_cli.replay.rosbag_io import load_yaml_plain
 from sa_cli.replay.urdf import asset_chain
 
@@ -530,20 +531,6 @@ class RunStreams:
         return ts[sel], idx[sel]
 
 
-@dataclass(frozen=True)
-class Clock:
-    """The trial's analysis clock: grid times (ns) and the resampling tolerances."""
-
-    grid: IntArray
-    snap: int
-    timeout: int
-
-    @property
-    def n(self) -> int:
-        """Number of grid steps."""
-        return int(self.grid.shape[0])
-
-
 def _decoded_for(rec: Recording, topic_map: TopicMap) -> Recording:
     """The run decoded with every topic the map reads (decoded again when it was decoded for another map)."""
     needed = topic_map.topics_needed([])
@@ -594,7 +581,7 @@ def extract_pose(src: RunStreams, cfg: ReplayConfig) -> tuple[DecodedTopic, IntA
         raise SchemaError(f"{_file_of(pose_t.topic)}: no samples between start_time and end_time", src.run)
     px = _columns(pose_t, [f"{pose_f}_{a}" for a in "xyz"], src.run)[pidx]
     grid = pts if cfg.rate == 0 else rs.make_grid(src.start, int(min(src.end, pts[-1])), cfg.rate)
-    clock = Clock(grid, cfg.snap_ns, int(round(cfg.command_timeout * 1e9)))
+    clock = Clock.of(grid, src.start, cfg)
     return pose_t, pts, pidx, rs.interp_linear(pts, px, grid, clock.snap), clock
 
 
@@ -770,7 +757,7 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: ReplayConfig) -> list
     participant, kind, _ = run_labels(run)
     trial_id = "/".join(str(p) for p in (participant, kind, run.name) if p) or run.name
     return [Trial.create(
-        info=info, trial_id=trial_id, source=str(run), start_ns=start, t=(clock.grid - start) / 1e9, x=x, q=q,
+        info=info, trial_id=trial_id, source=str(run), start_ns=start, t=clock.t, x=x, q=q,
         u_h=u_h, gripper=np.zeros(n), mode=np.full(n, -1), goals=goals, goal_names=goal_names,
         true_goal=np.full(n, goal_names.index(initial) if initial else -1, np.int64),
         success=_flag(mc, "goal_success"),

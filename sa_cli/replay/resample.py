@@ -49,6 +49,44 @@ class ReplayConfig:
             raise ConfigError(f"replay.time_source must be 'header' or 'log', got {self.time_source!r}")
 
 
+@dataclass(frozen=True)
+class Clock:
+    """A trial's analysis clock: grid times (ns), the trial's start (ns), and the resampling tolerances.
+
+    Attributes:
+        grid: the grid times, int64 ns (`make_grid`, or the pose samples' own times at rate 0).
+        start: the trial's start, ns (t = 0).
+        snap: `ReplayConfig.snap_ns`.
+        timeout: `ReplayConfig.command_timeout` in ns (commands older than this are zero).
+    """
+
+    grid: IntArray
+    start: int
+    snap: int
+    timeout: int
+
+    @classmethod
+    def of(cls, grid: IntArray, start: int, cfg: ReplayConfig) -> Clock:
+        """The clock of `grid` from `start` with the tolerances of `cfg`."""
+        return cls(grid, start, cfg.snap_ns, int(round(cfg.command_timeout * 1e9)))
+
+    @property
+    def n(self) -> int:
+        """Number of grid steps."""
+        return int(self.grid.shape[0])
+
+    @property
+    def t(self) -> FloatArray:
+        """Grid times in seconds from the trial's start."""
+        out: FloatArray = (self.grid - self.start) / 1e9
+        return out
+
+    def rel(self, ns: IntArray) -> list[float]:
+        """Times (ns) as seconds from the trial's start (for events and presses)."""
+        out: list[float] = ((ns - self.start) / 1e9).tolist()
+        return out
+
+
 class DuplicateTimestampWarning(UserWarning):
     """A stream had samples with identical timestamps; the later ones were dropped."""
 

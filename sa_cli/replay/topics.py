@@ -44,6 +44,7 @@ from sa_cli.replay import harmonic
 from sa_cli.replay import resample as rs
 from sa_cli.replay.codec import Column, ColumnTable, Ragged
 from sa_cli.replay.recording import DecodedTopic, Recording
+from sa_cli.replay.resample import Clock
 from sa_cli.replay.trial import GoalChange, HumanPrediction, Trial, TrialEvent, TrialInfo
 from sa_cli.resources import schema_dir
 from sa_cli.safe_names import confined
@@ -437,31 +438,6 @@ class Segment:
 
 
 @dataclass(frozen=True)
-class Clock:
-    """A trial's analysis clock: grid times (ns), its start, and the resampling tolerances."""
-
-    grid: IntArray
-    start: int
-    snap: int
-    timeout: int
-
-    @property
-    def n(self) -> int:
-        """Number of grid steps."""
-        return int(self.grid.shape[0])
-
-    @property
-    def t(self) -> FloatArray:
-        """Grid times in seconds from the trial's start."""
-        return (self.grid - self.start) / 1e9
-
-    def rel(self, ns: IntArray) -> list[float]:
-        """Times (ns) as seconds from the trial's start (for events and presses)."""
-        out: list[float] = ((ns - self.start) / 1e9).tolist()
-        return out
-
-
-@dataclass(frozen=True)
 class Stream:
     """A signal's samples inside one trial: the topic, its sorted times there, their row indices, the field."""
 
@@ -753,7 +729,7 @@ def build_trials(rec: Recording, topic_map: TopicMap, cfg: rs.ReplayConfig) -> l
             continue
         sts = pts[in_seg]
         grid = sts if cfg.rate == 0 else rs.make_grid(seg.start, int(sts[-1]), cfg.rate)
-        clock = Clock(grid, seg.start, cfg.snap_ns, int(round(cfg.command_timeout * 1e9)))
+        clock = Clock.of(grid, seg.start, cfg)
         x, q = extract_pose(sts, px[in_seg], pq[in_seg], clock)
         goal_names, goals = extract_goals(src, seg, from_file)
         u_h = extract_user_cmd(src, seg, clock, x, q)
