@@ -4,6 +4,10 @@ The lock-step simulation (`sa_cli.sim.users.simulate_trials`: all 51 trials of t
 in one batch, each online method driving its own rows) against the straightforward reference: the same
 user model run one trial at a time (a batch of one, with its own online estimator). Prints simulated
 steps per second of both and the speed-up.
+
+Then whole subjects: eight Sip-N-Puff subjects simulated together (`simulate_subjects`, one chunk of
+`sa simulate study`) against one at a time (`simulate_subject`), in CPU seconds, with the check that both
+give the same trials.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ from sa_cli.sim.study import (
     draw_traits,
     inference_config,
     load_design,
+    simulate_subject,
+    simulate_subjects,
     trial_specs,
     user_config,
 )
@@ -55,6 +61,24 @@ def main() -> None:
     print(f"lock-step: {len(specs)} trials, {steps} steps in {t_batch:.2f} s = {steps / t_batch:,.0f} steps/s")
     print(f"reference (one trial at a time): {ref_steps} steps in {t_ref:.2f} s = {ref_steps / t_ref:,.0f} steps/s")
     print(f"speed-up: {(steps / t_batch) / (ref_steps / t_ref):.1f}x")
+    subjects(design)
+
+
+def subjects(design: dict, n: int = 8) -> None:
+    """`n` subjects of one interface together (one chunk) against one at a time, CPU seconds."""
+    slots = [s for s in allocate_subjects(design) if s.interface == "snp"][:n]
+    seeds = np.random.SeedSequence(0).spawn(len(allocate_subjects(design)))
+    start = time.process_time()
+    together = simulate_subjects(design, slots, [seeds[s.index] for s in slots], keep_trials=True)
+    t_chunk = time.process_time() - start
+    start = time.process_time()
+    alone = [simulate_subject(design, s, seeds[s.index], keep_trials=True) for s in slots]
+    t_alone = time.process_time() - start
+    same = all(a.trials is not None and b.trials is not None and a.beta == b.beta
+               and all(x.equals(y, atol=0) for x, y in zip(a.trials, b.trials, strict=True))
+               for a, b in zip(together, alone, strict=True))
+    print(f"{len(slots)} subjects together: {t_chunk:.1f} s CPU; one at a time: {t_alone:.1f} s CPU; "
+          f"{t_alone / t_chunk:.1f}x; identical trials: {same}")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """The study generator: the chapter-6 study (or any TOML design) written as real recordings.
 
-Pipeline per subject (each subject is independent, so subjects run in worker processes and the
-output does not depend on how many):
+Pipeline per subject (each subject is independent, so the output does not depend on how many worker
+processes run them; subjects of one interface are simulated together in chunks, `simulate_subjects`,
+each on its own random streams, which gives every subject the recordings it gets alone):
 
 1. traits drawn from the design's distributions for the subject's group × interface;
 2. the training task (every goal `training_repetitions` times) under teleoperation;
