@@ -14,16 +14,17 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sa_cli.algorithms.perception.cloud import Cloud, camera_pose_from_transform
+from sa_cli.algorithms.perception.cloud import Cloud, camera_pose_from_transform, plane_basis
 from sa_cli.algorithms.perception.docking import (
     DockingConfig,
     DockingResult,
     GroundEstimate,
+    box_footprint,
     detect_docking,
     estimate_ground,
     match_locations,
@@ -40,11 +41,10 @@ from sa_cli.outputs import (
     write_manifest,
     write_table,
 )
+from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec, read_cloud
 from sa_cli.replay.tf import TransformError
-
-if TYPE_CHECKING:
-    from sa_cli.parallel import ExecutorConfig
+from sa_cli.sim import scenes as sc
 
 Progress = Callable[[int], None] | None
 
@@ -123,8 +123,6 @@ def segment_clouds(
         (records, failures=(path, message)).
     """
     from functools import partial
-
-    from sa_cli.parallel import map_ordered
 
     one = partial(_segment_one, cfg=cfg, units=units, topic=topic, index=index, time=time)
     records: list[dict[str, Any]] = []
@@ -226,8 +224,6 @@ def dock_clouds(
         (records, failures, [(cloud, result)] for plotting, in the order of the records).
     """
     from functools import partial
-
-    from sa_cli.parallel import map_ordered
 
     one = partial(_dock_one, cfg=cfg, units=units, topic=topic, index=index, time=time,
                   use_transform=use_transform, ground_from_cloud=ground_from_cloud, keep_raw=keep_raw)
@@ -359,9 +355,6 @@ def plot_top_view(cloud: Cloud, res: DockingResult, cfg: DockingConfig, out: str
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
 
-    from sa_cli.algorithms.perception.cloud import plane_basis
-    from sa_cli.algorithms.perception.docking import box_footprint
-
     up = np.asarray(cfg.up_axis, dtype=np.float64)
     basis = plane_basis(up / np.linalg.norm(up), forward=np.array([0.0, 0.0, 1.0]))
     step = max(len(cloud) // 60000, 1)
@@ -450,8 +443,6 @@ def generate_scenes(out: str | Path, kind: str, n: int, seed: int, *, force: boo
 def _render_scenes(run: Path, res: ScenesResult, kind: str, n: int, seed: int, cfg: DockingConfig,
                    views: Sequence[int], on_progress: Progress) -> None:
     """Render the scenes of `generate_scenes` into `run` (its temporary folder); `res` lists the final paths."""
-    from sa_cli.sim import scenes as sc
-
     def _write(stem: str, rendered: dict, truth: dict) -> None:
         with atomic_path(run / f"{stem}.npz", force=True) as tmp:
             with open(tmp, "wb") as fh:
