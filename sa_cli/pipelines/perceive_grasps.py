@@ -12,7 +12,7 @@ import json
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -32,13 +32,16 @@ from sa_cli.algorithms.perception.primitives import (
     classify_delta,
     model_object,
 )
+from sa_cli.algorithms.perception.primitives_model import MODEL
+from sa_cli.algorithms.perception.segment import SegmentConfig, segment_scene
 from sa_cli.algorithms.perception.surface import estimate_normals
 from sa_cli.errors import CloudError, ConfigError, LogFormatError, SchemaError
 from sa_cli.outputs import to_jsonable, write_json
+from sa_cli.parallel import ExecutorConfig, map_ordered
+from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec
+from sa_cli.sim.scenes import make_object_scene, render_object_scene
 
 FORMAT = "sa-grasps/1"
-if TYPE_CHECKING:
-    from sa_cli.parallel import ExecutorConfig
 
 Progress = Callable[[int], None] | None
 SceneItem = tuple[int, dict[str, Any], np.ndarray, np.ndarray]
@@ -67,8 +70,6 @@ __all__ = [
 
 def default_mlp() -> MlpModel:
     """The MLP shipped with `sa` (trained by `sa perceive score-grasps --save-model`, see docs/grasping.md)."""
-    from sa_cli.algorithms.perception.primitives_model import MODEL
-
     return MlpModel.from_dict(MODEL)
 
 
@@ -170,8 +171,8 @@ def cloud_record(
         CloudError: unreadable cloud or no table plane.
         TransformError: `base_frame` not connected to the cloud's frame in the recording's `/tf`.
     """
+    # load_cloud reads recordings: the replay stack + rosbags (+0.5 s), which generated scenes never need
     from sa_cli.pipelines.perceive import cloud_info, load_cloud
-    from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec
 
     cloud = load_cloud(spec, topic=topic, index=index)
     if base_from_sensor is None and base_frame:
@@ -215,8 +216,6 @@ def grasp_clouds(
         (records, failures as (spec, message)).
     """
     from functools import partial
-
-    from sa_cli.parallel import map_ordered
 
     one = partial(_grasp_one, cfg=cfg, mlp=mlp, base_from_sensor=base_from_sensor, base_frame=base_frame)
     records, failures = [], []
@@ -297,6 +296,7 @@ def descriptor_record(
         ConfigError: unknown descriptor or bad parameters.
         CloudError: unreadable cloud.
     """
+    # load_cloud reads recordings: the replay stack + rosbags (+0.5 s), which generated scenes never need
     from sa_cli.pipelines.perceive import cloud_info, load_cloud
 
     if descriptor not in ("rsd", "grsd", "pc", "gpcsd"):
@@ -356,8 +356,6 @@ def _scene_objects(n: int, seed: int, on_progress: Progress = None, visibility: 
     Uses `sa_cli.sim.scenes` (the same scenes as `sa perceive scenes OUT --kind objects --n N --seed S`);
     `visibility` completes the truth with what the view saw (see `render_object_scene`).
     """
-    from sa_cli.sim.scenes import make_object_scene, render_object_scene
-
     for i in range(n):
         scene = make_object_scene(i, seed)
         rendered = render_object_scene(scene, seed, visibility=visibility)
@@ -403,8 +401,6 @@ def train_mlp(
     Returns:
         (model, number of training objects).
     """
-    from sa_cli.algorithms.perception.segment import SegmentConfig, segment_scene
-
     cfg = cfg or PrimitiveConfig()
     feats, labels = [], []
     for _i, scene, xyz, label in _scene_objects(n_scenes, seed, on_progress, visibility=False):
