@@ -33,7 +33,9 @@ from sa_cli.algorithms.inference import (
     get_method,
     run_method,
 )
+from sa_cli.algorithms.inference.peers import confusion_table
 from sa_cli.config import build_config
+from sa_cli.config import replace as config_replace
 from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import (
     atomic_path,
@@ -44,10 +46,19 @@ from sa_cli.outputs import (
     write_manifest,
     write_table,
 )
-from sa_cli.replay.load import LoadOptions
+from sa_cli.pipelines.confusion import confusion_for, read_confusion
+from sa_cli.replay import expand_paths, load_many
+from sa_cli.replay.load import LoadOptions, maps_used
 from sa_cli.replay.topics import TopicMap
 from sa_cli.report.rundir import write_examples
-from sa_cli.stats.metrics import completion_time, mode_switches, path_length, step_label_names, step_labels
+from sa_cli.stats.metrics import (
+    completion_time,
+    human_inference_table,
+    mode_switches,
+    path_length,
+    step_label_names,
+    step_labels,
+)
 
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
 
@@ -549,9 +560,6 @@ def replay(
         SchemaError: no trial could be read.
         ReplayFailed: `strict` and some inputs failed.
     """
-    from sa_cli.replay import expand_paths, load_many
-    from sa_cli.replay.load import maps_used
-
     cfg = cfg or InferenceConfig()
     if load is None:
         load = LoadOptions(topic_map=topic_map, rate=rate, cache_dir=cache_dir, use_cache=use_cache, goals=goals_path)
@@ -560,9 +568,7 @@ def replay(
     goals_path = load.goals
     map_label = load.topic_map.name if isinstance(load.topic_map, TopicMap) else str(load.topic_map)
     if rate != cfg.rate:
-        from sa_cli.config import replace
-
-        cfg = replace(cfg, rate=rate)
+        cfg = config_replace(cfg, rate=rate)
     methods = list(methods or cfg.methods)
     for m in methods:
         get_method(m)
@@ -572,8 +578,6 @@ def replay(
     if goals_path is not None and not Path(goals_path).is_file():
         raise ConfigError("goals file not found", goals_path)
     beta_table = read_betas(betas_path) if betas_path else None
-    from sa_cli.pipelines.confusion import confusion_for, read_confusion
-
     confusion_tables = read_confusion(confusion_path) if confusion_path else None
     files = expand_paths([Path(p) for p in paths])
     if not files:
@@ -601,8 +605,6 @@ def replay(
                 "part of the study" for p in incomplete_studies(paths)] + list(warnings)
     confusion = None
     if "argall-bayes" in methods:
-        from sa_cli.algorithms.inference.peers import confusion_table
-
         confusion, confusion_warnings = confusion_for(usable, confusion_tables, confusion_table(cfg.argall))
         warnings += confusion_warnings
     inputs = [*files] + [p for p in (goals_path, betas_path, confusion_path, config_path) if p]
@@ -625,8 +627,6 @@ def _write_trial_tables(tmp: Path, trials: Sequence[Any], betas: np.ndarray, rat
     docs/outputs.md). Returns what `write_examples` returns (for the manifest)."""
     write_table(trial_rows(trials, betas, rate), tmp / "trials.parquet", force=True)
     if any(tr.human_predictions for tr in trials):
-        from sa_cli.stats.metrics import human_inference_table
-
         human = human_inference_table(trials)
         write_table(human, tmp / "metrics" / "human_inference.csv", force=True)
         write_table(human, tmp / "metrics" / "human_inference.parquet", force=True)
