@@ -19,8 +19,10 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.errors import ConfigError, SaError, StatsError
-from sa_cli.outputs import read_table
+from sa_cli.outputs import read_table, run_directory, write_json, write_manifest, write_table, write_text
 from sa_cli.parallel import ExecutorConfig, Progress, map_ordered
+from sa_cli.replay.reader import decode_recording
+from sa_cli.stats.questionnaire import likert_scores, tlx_scores
 from sa_cli.study.metrics import MetricError, evaluate
 from sa_cli.study.segment import SegmentError, Window, assign_ids, id_text, pair_markers, recording_window
 from sa_cli.study.spec import CountMetric, DistanceMetric, FinalMetric, Study, load_study
@@ -267,8 +269,6 @@ def _windows(study: Study, session: Session, rec: Any, table: dict | None) -> tu
 
 def read_session(args: tuple[Study, Session, dict | None, dict | None]) -> SessionResult:
     """Decode one session, split it into trials and compute every metric (a picklable worker)."""
-    from sa_cli.replay.reader import decode_recording
-
     study, session, configs, table = args
     res = SessionResult(session)
     try:
@@ -424,6 +424,7 @@ def analyze_study(study: Study, ex: ExecutorConfig | None = None,
     Raises:
         ConfigError: see :func:`study_trials`. StatsError: no trial could be analysed.
     """
+    # scipy.stats (+1.5 s measured): only `sa study analyze` needs it, not `check` / `trials`
     from sa_cli.study.analysis import analyze_table
 
     start = time.perf_counter()
@@ -438,7 +439,7 @@ def analyze_study(study: Study, ex: ExecutorConfig | None = None,
 
 def analyze_questionnaire(study: Study) -> dict[str, Any]:
     """TLX and Likert scores of the questionnaire, analysed with the study's design."""
-    from sa_cli.stats.questionnaire import likert_scores, tlx_scores
+    # scipy.stats (+1.5 s measured): only `sa study analyze` needs it, not `check` / `trials`
     from sa_cli.study.analysis import analyze_table
 
     q = study.questionnaire
@@ -526,6 +527,7 @@ def _stats_dict(results: Any) -> dict[str, Any]:
 
 
 def _html_part(part: str | list) -> str:
+    # matplotlib (+0.8 s measured): only `sa study analyze` draws, not `check` / `trials`
     from sa_cli.report import results as R
 
     return part if isinstance(part, str) else "".join(R._img(j.png, j.caption) for j in part)
@@ -546,7 +548,7 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tupl
     """
     import html as _h
 
-    from sa_cli.outputs import run_directory, write_json, write_manifest, write_table, write_text
+    # matplotlib (+0.8 s measured): only `sa study analyze` draws, not `check` / `trials`
     from sa_cli.report import results as R
 
     study = run.data.study
@@ -657,6 +659,7 @@ def write_run(run: StudyRun, out: str | Path, force: bool = False, formats: tupl
 def _report_html(run: StudyRun, sections: list[str], q_sections: list[str], problems: pd.DataFrame) -> str:
     import html as _h
 
+    # matplotlib (+0.8 s measured): only `sa study analyze` draws, not `check` / `trials`
     from sa_cli.report import results as R
 
     e = _h.escape
