@@ -23,6 +23,9 @@ from sa_cli.sim.study import (
     load_design,
     simulate_single_trial,
     simulate_study,
+    simulate_subject,
+    simulate_subjects,
+    subject_chunks,
     validate_design,
 )
 
@@ -315,3 +318,25 @@ def test_effective_design_reproduces_the_study(study: Path, tmp_path: Path) -> N
     assert again.files and all(f.startswith("logs/S01_") for f in again.files)
     for f in again.files:
         assert (tmp_path / "again" / f).read_bytes() == (study / f).read_bytes()
+
+
+def test_subject_chunks_split_by_interface_into_near_equal_runs() -> None:
+    design = load_design()  # 12 + 3 joystick3 subjects, 12 + 3 snp subjects
+    chunks = subject_chunks(allocate_subjects(design))
+    assert [len(c) for c in chunks] == [7, 8, 7, 8]
+    assert [{s.interface for s in c} for c in chunks] == [{"joystick3"}, {"joystick3"}, {"snp"}, {"snp"}]
+    assert sorted(s.index for c in chunks for s in c) == list(range(30))
+
+
+def test_subjects_simulated_together_get_what_each_gets_alone() -> None:
+    design = load_design("small")
+    slots = [s for s in allocate_subjects(design) if s.interface == "joystick3"][1:]  # S02 (uninjured), S05 (tremor)
+    def seeds() -> list[np.random.SeedSequence]:  # fresh: spawning from a SeedSequence advances it
+        return np.random.SeedSequence(5).spawn(len(allocate_subjects(design)))
+
+    together = simulate_subjects(design, slots, [seeds()[s.index] for s in slots], keep_trials=True)
+    for slot, res in zip(slots, together, strict=True):
+        alone = simulate_subject(design, slot, seeds()[slot.index], keep_trials=True)
+        assert res.traits == alone.traits and res.beta == alone.beta and res.likert == alone.likert
+        assert res.trials is not None and alone.trials is not None
+        assert all(a.equals(b, atol=0) for a, b in zip(res.trials, alone.trials, strict=True))

@@ -460,6 +460,24 @@ def fit_subject_beta(trials: Sequence[Trial], design: Mapping[str, Any]) -> tupl
     return (value, True) if math.isfinite(value) else (float(icfg.rbii.beta), False)
 
 
+def fit_subject_betas(trainings: Sequence[Sequence[Trial]], design: Mapping[str, Any]) -> list[tuple[float, bool]]:
+    """`fit_subject_beta` of several subjects in one batched fit (`fit_betas`: the fit never mixes subjects'
+    trials, so each β is the one fitted alone); per subject if the batched fit fails."""
+    from sa_cli.algorithms.rationality import fit_betas
+
+    icfg = inference_config(design)
+    try:
+        fits = fit_betas({i: list(t) for i, t in enumerate(trainings)}, icfg, fit_config(design))
+    except SaError:
+        return [fit_subject_beta(t, design) for t in trainings]
+    out: list[tuple[float, bool]] = []
+    for i in range(len(trainings)):
+        value = float(fits[i].beta)
+        ok = fits[i].n_trials > 0 and math.isfinite(value)
+        out.append((value, True) if ok else (float(icfg.rbii.beta), False))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # Likert answers and human-inference observers
 # ---------------------------------------------------------------------------------------------
@@ -636,7 +654,7 @@ def simulate_subjects(
 
     Every subject draws from its own seed, so each result is the one `simulate_subject` gives alone;
     running them together pays the per-step cost of the simulation once for all (the training batches
-    together, then β* per subject, then the assisted batches together).
+    together, then β* of all in one batched fit, then the assisted batches together).
 
     Raises:
         SimulationError: subjects of different interfaces.
@@ -652,9 +670,8 @@ def simulate_subjects(
 
     training = simulate_batch([(tr, trial_specs(design, tr, "training", "none", r[4], ext), r[1])
                                for tr, r in zip(traits, rngs, strict=True)], ucfg)
-    betas: list[tuple[float, bool]] = [
-        fit_subject_beta(tt, design) if "rbii2" in proto["assistance"] else (float(icfg.rbii.beta), False)
-        for tt in training]  # β* is needed online only by RBII-2
+    betas = fit_subject_betas(training, design) if "rbii2" in proto["assistance"] else \
+        [(float(icfg.rbii.beta), False)] * len(training)  # β* is needed online only by RBII-2
     conditions = list(proto["assistance"])
     batches: list[tuple[SubjectTraits, list[TrialSpec], np.random.Generator]] = []
     for slot, tr, r, ss in zip(slots, traits, rngs, streams, strict=True):
