@@ -32,7 +32,12 @@ teleop trials never resist). docs/simulation.md explains why a confident wrong R
 still hold the arm (the push (1 − α) v against the pull α k_a s).
 
 All trials of one subject × condition run in lock-step (a batch dimension B), so the Python cost per
-step is paid once per step of the longest trial.
+step is paid once per step of the longest trial; `simulate_batch` puts several subjects in one batch.
+
+In code, the users' state between steps is a frozen `UserState` (one row per trial) and each step above is
+one pure function of arrays (`advance_noise`, `weighted_error`, `change_of_intent`, `goal_status`,
+`resistance`, `choose_mode`, `press_switches`, `intended_direction`, `joystick_command` / `snp_command`,
+`blend_assistance`, `end_step`), called in that order by `simulate_batch` (table in docs/simulation.md).
 """
 
 from __future__ import annotations
