@@ -21,19 +21,29 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 
+from sa_cli.algorithms.rotations import quat_angle, quat_from_yaw
 from sa_cli.errors import ConfigError, PartialFailure, SaError, SchemaError, SimulationError
-from sa_cli.outputs import check_writable, run_directory, to_jsonable, write_json, write_manifest, write_table
+from sa_cli.outputs import (
+    atomic_path,
+    check_writable,
+    run_directory,
+    to_jsonable,
+    write_json,
+    write_manifest,
+    write_table,
+)
+from sa_cli.parallel import ExecutorConfig, Progress, map_ordered
 from sa_cli.replay.trial import Trial
 from sa_cli.safe_names import safe_component
-
-if TYPE_CHECKING:
-    from sa_cli.parallel import ExecutorConfig, Progress
-
+from sa_cli.sim.arm import ARMS, Arm, add_marker, arm_spec, connect
+from sa_cli.sim.arm import p as pb
+from sa_cli.sim.counterfactual import CounterfactualConfig, run_counterfactual, summarize_counterfactual
+from sa_cli.sim.grasp_exec import Grasp, GraspConfig, GraspWorld, SceneObject, run_grasp_trials, summarize_grasps
 
 
 @dataclass(frozen=True)
@@ -63,8 +73,6 @@ class RobotReplayConfig:
 
     def validate(self) -> None:
         """Raises: ConfigError for bad values."""
-        from sa_cli.sim.arm import arm_spec
-
         if self.arm != "auto":
             arm_spec(self.arm)
         if not self.ik_tolerance_m > 0 or not self.ik_rotation_tolerance_deg > 0:
@@ -78,8 +86,6 @@ class RobotReplayConfig:
 def _arm_for(trial: Trial, cfg: RobotReplayConfig) -> str:
     if cfg.arm != "auto":
         return cfg.arm
-    from sa_cli.sim.arm import ARMS
-
     for name, spec in ARMS.items():
         if any(n.startswith(spec.prefix + "_") for n in trial.joint_names):
             return name
@@ -138,8 +144,6 @@ def replay_trial(
         SchemaError: recorded joints that do not fit the model.
         OutputExistsError: a frame exists and not `force`.
     """
-    from sa_cli.sim.arm import Arm, add_marker, p, quat_angle
-
     cfg = cfg or RobotReplayConfig()
     cfg.validate()
     if every < 1:
@@ -152,11 +156,12 @@ def replay_trial(
             add_marker(arm.client, trial.goals[g, :3].tolist())
         if frames_dir is not None:  # a visual-only floor under the workspace, for the frames
             floor_z = min(0.0, float(trial.x[:, 2].min()) if n else 0.0) - 0.05
-            vis = arm.client.createVisualShape(p.GEOM_BOX, halfExtents=[1.2, 1.2, 0.002],
+            vis = arm.client.createVisualShape(pb.GEOM_BOX, halfExtents=[1.2, 1.2, 0.002],
                                                rgbaColor=[0.85, 0.85, 0.8, 1.0])
             arm.client.createMultiBody(0.0, -1, vis, [0.3, 0.0, floor_z])
         scene_bodies: list[int] = []
         if scene is not None:
+            # scipy.spatial and perception (+0.7 s measured): only a replay with a scene needs them
             from sa_cli.sim.scenes import add_scene_objects
 
             scene_bodies = list(add_scene_objects(arm.client._client, dict(scene)).values())
@@ -268,8 +273,6 @@ def replay_trial(
 def _write_png(path: Path, rgb: np.ndarray) -> None:
     from PIL import Image
 
-    from sa_cli.outputs import atomic_path
-
     with atomic_path(path, force=True) as tmp:
         Image.fromarray(rgb).save(tmp, format="PNG")
 
@@ -326,6 +329,7 @@ def replay_log(
     Raises:
         LogFormatError / SchemaError: unreadable recording; OutputExistsError: outputs exist.
     """
+    # the recording readers (pandas, pyarrow, rosbags: +0.3 s measured), which `sa robot grasps` never needs
     from sa_cli.replay import load_trials
 
     cfg = cfg or RobotReplayConfig()
@@ -409,8 +413,6 @@ def replay_logs(
     """
     from functools import partial
 
-    from sa_cli.parallel import map_ordered
-
     cfg = cfg or RobotReplayConfig()
     cfg.validate()
     if every < 1:
@@ -466,8 +468,6 @@ def load_grasp_world(scene_path: str | Path, cfg: Any) -> tuple[Any, Mapping[str
     Raises:
         SchemaError: neither form.
     """
-    from sa_cli.sim.grasp_exec import GraspWorld, SceneObject
-
     scene = read_json(scene_path)
     if not isinstance(scene, dict):
         raise SchemaError("scene must be a JSON object", scene_path)
@@ -511,8 +511,6 @@ def parse_grasps(data: Any, world: Any, path: str | Path | None = None, best_onl
     Raises:
         SchemaError: malformed entries or no grasps.
     """
-    from sa_cli.sim.grasp_exec import Grasp
-
     world_from = np.eye(4)
     entries: list[tuple[Mapping[str, Any], str, str]] = []
     by_position = False
@@ -528,8 +526,6 @@ def parse_grasps(data: Any, world: Any, path: str | Path | None = None, best_onl
             world_from = np.asarray(data["world_from_camera"], float)
         elif frame == "base":
             from scipy.spatial.transform import Rotation
-
-            from sa_cli.algorithms.rotations import quat_from_yaw  # noqa: PLC0415
 
             world_from = np.eye(4)
             world_from[:3, :3] = Rotation.from_quat(quat_from_yaw(world.base_yaw)).as_matrix()
@@ -575,8 +571,6 @@ def parse_grasps(data: Any, world: Any, path: str | Path | None = None, best_onl
 
 
 def _object_centres(world: Any) -> dict[str, np.ndarray]:
-    from sa_cli.sim.arm import connect
-
     client = connect()
     try:
         ids = world.build(client)
@@ -615,8 +609,6 @@ def run_grasps(
     Returns:
         The summary: per object/primitive rows, overall success rate, timings.
     """
-    from sa_cli.sim.grasp_exec import GraspConfig, run_grasp_trials, summarize_grasps
-
     cfg = cfg or GraspConfig()
     cfg.validate()
     if n_trials < 1:
@@ -703,9 +695,9 @@ def run_counterfactual_logs(
     """
     from dataclasses import replace
 
+    # the recording readers and pyarrow.parquet (+0.4 s measured), which `sa robot grasps` never needs
     from sa_cli.pipelines.replay import betas_for, read_betas
     from sa_cli.replay import expand_paths, load_many
-    from sa_cli.sim.counterfactual import CounterfactualConfig, run_counterfactual, summarize_counterfactual
 
     cfg = replace(cfg or CounterfactualConfig(), method=method)
     cfg.validate()
