@@ -51,10 +51,15 @@ ObjectArray = NDArray[np.object_]
 GenericArray: TypeAlias = "NDArray[np.generic[object]]"
 # Indices as numpy returns them (np.flatnonzero, np.argsort, np.nonzero: the platform's intp); int64 arrays fit.
 IndexArray = NDArray[np.intp]
+#: Confidence threshold of the "confident" step label (C > 0.3, dissertation §6.6): the default of
+#: `InferenceConfig.confidence_threshold` and of the statistics' labels. It lives in this leaf module because
+#: both layers need it and neither may import the other (docs/architecture.md).
+CONFIDENCE_THRESHOLD: float = 0.3
 # A parsed JSON/TOML object (manifests, configs, metadata): values are narrowed where they are read.
 JsonDict = dict[str, object]
 
 __all__ = [
+    "CONFIDENCE_THRESHOLD",
     "BoolArray",
     "ByteArray",
     "Float32Array",

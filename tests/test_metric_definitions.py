@@ -29,10 +29,10 @@ def _grep(pattern: str, under: str = "") -> list[str]:
 
 
 def test_confidence_threshold_defined_once():
-    # the value 0.3 is the `confidence_threshold` option's default and the statistics' default (stats does not
-    # import the algorithms: #18 layers); nowhere else, and the two agree
+    # the value 0.3 is written once, in the leaf module both the inference option and the statistics read (stats
+    # does not import the algorithms: #18 layers), and the two agree
     hits = _grep(r"(?i)confidence_threshold\s*(:[^=]*)?=\s*0\.3\b")
-    assert [h.split(":")[0] for h in hits] == ["algorithms/inference/config.py", "stats/metrics.py"]
+    assert [h.split(":")[0] for h in hits] == ["data.py"]
     assert metrics.CONFIDENCE_THRESHOLD == InferenceConfig().confidence_threshold == 0.3
     # nobody compares a confidence to a literal threshold of their own
     assert _grep(r"(?i)conf\w*\s*[<>]=?\s*0\.\d") == []

@@ -39,14 +39,10 @@ from typing import Protocol
 import numpy as np
 import pandas as pd
 
-from sa_cli.data import BoolArray, FloatArray, IntArray, StrArray, Trial, TrialEvent
+from sa_cli.data import CONFIDENCE_THRESHOLD, BoolArray, FloatArray, IntArray, StrArray, Trial, TrialEvent
 from sa_cli.errors import SchemaError
 from sa_cli.stats.cells import aggregate_by
 
-#: Confidence threshold of the "confident" label (C > 0.3, §6.6): the default of these functions. A user sets
-#: it with the ``confidence_threshold`` option of `InferenceConfig`, whose default is this value (the stats
-#: layer does not import the algorithms; tests/test_metric_definitions.py checks that the two agree).
-CONFIDENCE_THRESHOLD: float = 0.3
 #: Number of fraction-observed bins (choice).
 N_BINS = 10
 

@@ -12,6 +12,7 @@ from typing import ClassVar, Literal
 
 from sa_cli.algorithms.blending import BlendConfig
 from sa_cli.algorithms.policy import PolicyConfig
+from sa_cli.data import CONFIDENCE_THRESHOLD
 from sa_cli.errors import ConfigError
 
 
@@ -207,7 +208,7 @@ class InferenceConfig:
     argall: ArgallBayesConfig = field(default_factory=ArgallBayesConfig)
     methods: tuple[str, ...] = ("amnesic", "memory", "rbii1", "rbii2")
     rate: float = 10.0  # Hz, analysis rate (sets the θ̄ window length in steps)
-    confidence_threshold: float = 0.3  # C above: "confident" (DESIGN §4)
+    confidence_threshold: float = CONFIDENCE_THRESHOLD  # C above: "confident" (DESIGN §4)
     logloss_clip: float = 1e-15  # probabilities clipped to [clip, 1] for log-loss (choice)
 
     def validate(self) -> None:
