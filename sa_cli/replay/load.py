@@ -15,9 +15,10 @@ from sa_cli.errors import ConfigError, SaError, SchemaError
 from sa_cli.outputs import sha256_file
 from sa_cli.parallel import ExecutorConfig, Progress, map_ordered, resolve
 from sa_cli.replay.cache import StaleCacheWarning, StudyCache, cached_decode, study_context
-from sa_cli.replay.reader import expand_paths
+from sa_cli.replay.reader import detect_format, expand_paths, open_recording
 from sa_cli.replay.resample import ReplayConfig
-from sa_cli.replay.topics import TopicMap, build_trials, load_topic_map
+from sa_cli.replay.rosbag_io import _ros2_metadata
+from sa_cli.replay.topics import TopicMap, auto_map, build_trials, load_goals_file, load_topic_map
 from sa_cli.replay.trial import Trial
 
 SKIP_TOPICS = {"/sa/cloud"}  # point clouds are read by perception through read_messages
@@ -54,8 +55,6 @@ def _remember_topics(path: Path, topics: Sequence[str] | None) -> None:
 
 @functools.lru_cache(maxsize=256)
 def _recording_topics(path_str: str, _mtime_ns: int, _size: int) -> tuple[str, ...]:
-    from sa_cli.replay.reader import detect_format, open_recording
-
     path = Path(path_str)
     fmt = detect_format(path)
     try:
@@ -65,8 +64,6 @@ def _recording_topics(path_str: str, _mtime_ns: int, _size: int) -> tuple[str, .
             with Reader(path) as reader:
                 return tuple(dict.fromkeys(c.topic for c in reader.connections))
         if fmt == "rosbag2":
-            from sa_cli.replay.rosbag_io import _ros2_metadata
-
             names = tuple(_ros2_metadata(path if path.is_dir() else path.parent)["topics"])
             if names:
                 return names
@@ -91,8 +88,6 @@ def resolve_map(path: str | Path, topic_map: str | Path | TopicMap = AUTO) -> st
     """
     if not (isinstance(topic_map, str) and topic_map == AUTO):
         return topic_map
-    from sa_cli.replay.logtools import auto_map
-
     names = recording_topics(path)
     name = auto_map(names)
     if name is None:
@@ -288,8 +283,6 @@ def load_many(
     """
     opts = LoadOptions.of(options, **keywords)
     if opts.goals is not None:
-        from sa_cli.replay.topics import load_goals_file
-
         load_goals_file(opts.goals)  # a bad goals file is its own error, not every recording's
     files = expand_paths(paths if isinstance(paths, str | Path) else list(paths))
     study = _study_cache(opts)

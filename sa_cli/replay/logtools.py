@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -22,7 +21,7 @@ from sa_cli.replay.mcap_io import OutTopic, write_mcap
 from sa_cli.replay.msgs import convert_obj
 from sa_cli.replay.reader import TypeResolver, detect_format, expand_paths, open_recording, topic_info
 from sa_cli.replay.recording import Recording
-from sa_cli.replay.topics import load_topic_map
+from sa_cli.replay.topics import auto_map, load_topic_map
 from sa_cli.replay.trial import Trial
 
 if TYPE_CHECKING:
@@ -35,17 +34,6 @@ FORMATS = ("mcap", "rosbag1", "rosbag2")
 
 
 # ------------------------------------------------------------------------------------------------ info
-
-
-def auto_map(topics: Sequence[str]) -> str | None:
-    """The built-in map that fits a recording's topics: ``sa``, ``kinova``, ``harmonic`` or None."""
-    if "/sa/ee_pose" in topics or "/sa/trial" in topics:  # /sa/trial: a study log missing a topic is
-        return "sa"  # still one, and the sa map names what it lacks
-    if any(re.fullmatch(r"/[^/]+_driver/out/tool_pose", t) for t in topics):
-        return "kinova"
-    if "/robot_position" in topics and "/morsel" in topics:
-        return "harmonic"
-    return None
 
 
 def recording_info(

@@ -30,7 +30,7 @@ import json
 import math
 import re
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TypeAlias
@@ -144,6 +144,17 @@ class TopicMap:
             if isinstance(t, str) and t.startswith("/"):
                 out.add(t)
         return out
+
+
+def auto_map(topics: Sequence[str]) -> str | None:
+    """The built-in map that fits a recording's topics: ``sa``, ``kinova``, ``harmonic`` or None."""
+    if "/sa/ee_pose" in topics or "/sa/trial" in topics:  # /sa/trial: a study log missing a topic is
+        return "sa"  # still one, and the sa map names what it lacks
+    if any(re.fullmatch(r"/[^/]+_driver/out/tool_pose", t) for t in topics):
+        return "kinova"
+    if "/robot_position" in topics and "/morsel" in topics:
+        return "harmonic"
+    return None
 
 
 def load_topic_map(spec: str | Path | TopicMap = "sa") -> TopicMap:
