@@ -18,20 +18,18 @@ import tempfile
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TypedDict
+from typing import TypedDict
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sa_cli.data import GenericArray, ObjectArray
+from sa_cli.data import GenericArray, GoalChange, HumanPrediction, ObjectArray, Trial, TrialEvent, TrialInfo
 from sa_cli.outputs import sha256_file
 from sa_cli.replay.codec import Column, Ragged
-from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo
-
-if TYPE_CHECKING:
-    from sa_cli.data import Trial
+from sa_cli.replay.reader import DecodedTopic, Recording, TopicInfo, decode_recording
+from sa_cli.resources import schema_dir
 
 READER_VERSION = 3
 
@@ -243,8 +241,6 @@ def cached_decode(
     Returns:
         The decoded recording.
     """
-    from sa_cli.replay.reader import decode_recording
-
     path = Path(path)
     if not use_cache:
         return decode_recording(path, topics, skip, select)
@@ -286,8 +282,6 @@ _TRIAL_ARRAYS = (
 def study_context(parts: dict[str, object]) -> str:
     """Digest of what a recording's trials depend on besides its bytes (the study dataset's folder name)."""
     import hashlib
-
-    from sa_cli.resources import schema_dir
 
     maps = sorted((schema_dir() / "topic-maps").glob("*.toml"))
     text = json.dumps(
@@ -342,8 +336,6 @@ def trials_from_row(meta: str, data: bytes | memoryview, base: int, path: Path) 
     Raises:
         ValueError: the row is damaged (callers read the recording again).
     """
-    from sa_cli.replay.trial import GoalChange, HumanPrediction, Trial, TrialEvent, TrialInfo
-
     doc = json.loads(meta)
     trials = []
     for m in doc["trials"]:
