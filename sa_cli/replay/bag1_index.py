@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from sa_cli.data import ByteArray, IntArray
-from sa_cli.replay.mcap_io import RawTopic
+from sa_cli.replay.mcap_io import RawTopic, bounded_decompress
 
 _U32 = struct.Struct("<I")
 _INDEX = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("off", "<u4")])
@@ -207,8 +207,6 @@ def read_rosbag1_indexed(path: str | Path, topics: set[str] | None = None) -> li
         compression = _value(raw, fields, "compression").decode()
         cbytes: bytes | memoryview
         if compression in ("bz2", "lz4"):  # bounded by the declared size and SA_MAX_CHUNK_BYTES
-            from sa_cli.replay.mcap_io import bounded_decompress
-
             cbytes = bounded_decompress(compression, memoryview(raw)[dpos : dpos + dl], size, path,
                                         f"chunk at byte {cpos}")
         else:

@@ -19,7 +19,7 @@ import numpy as np
 from sa_cli.data import IntArray
 from sa_cli.errors import LogFormatError, SaError
 from sa_cli.outputs import check_writable
-from sa_cli.replay.mcap_io import RawTopic
+from sa_cli.replay.mcap_io import RawTopic, bounded_decompress, read_mcap
 from sa_cli.replay.msgs import md5sum, msgdef, normalize_type, typestore
 from sa_cli.safe_names import confined
 
@@ -176,8 +176,6 @@ def _bound_chunks(reader: Reader, path: Path) -> None:
     """Make every chunk of an open rosbags ROS1 reader decompress bounded by the size its header declares."""
     from rosbags.rosbag1.reader import Header, RecordType
 
-    from sa_cli.replay.mcap_io import bounded_decompress
-
     file_size = path.stat().st_size
     bio = reader.bio
     assert bio is not None, "called on an open reader"
@@ -321,8 +319,6 @@ def _read_rosbag2(path: str | Path, topics: set[str] | None = None) -> tuple[lis
     storage_qos: dict[str, str] = {}
     out: list[RawTopic] = []
     if storage == "mcap" or (files and files[0].suffix == ".mcap"):
-        from sa_cli.replay.mcap_io import read_mcap
-
         merged: dict[str, list[RawTopic]] = {}
         for f in files:
             rts, probs = read_mcap(f, topics)
