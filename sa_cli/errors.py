@@ -28,6 +28,10 @@ class LogFormatError(SaError):
     """A recording cannot be read: not a recognised container, corrupt, truncated beyond use."""
 
 
+class TransformError(LogFormatError):
+    """A frame is unknown, two frames are not connected, or a stamp lies outside the recorded span (`/tf`)."""
+
+
 class SchemaError(SaError):
     """A recording is readable but does not hold what the schema / topic map requires."""
 

@@ -18,7 +18,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sa_cli.data import ByteArray, Cloud, FloatArray, GenericArray, IntArray, make_cloud, unpack_rgb
-from sa_cli.errors import CloudError
+from sa_cli.errors import CloudError, TransformError
+from sa_cli.replay.mcap_io import max_chunk_bytes
 
 if TYPE_CHECKING:
     from sa_cli.replay.tf import TransformBuffer
@@ -293,8 +294,6 @@ def _pcd_body(raw: bytes, h: PcdHeader, path: str | Path) -> NDArray[np.void]:
                              "HEIGHT or SIZE contradict the data)", path)
         return np.frombuffer(body, dtype=dtype, count=h.points).copy()
     if h.data == "binary_compressed":
-        from sa_cli.replay.mcap_io import max_chunk_bytes
-
         if len(body) < 8:
             raise CloudError("binary_compressed PCD truncated before the size fields", path)
         csize, usize = (int(v) for v in np.frombuffer(body[:8], "<u4"))
@@ -606,6 +605,7 @@ def is_recording(path: str | Path) -> bool:
 def _recording_transforms(path: str, mtime_ns: int, size: int) -> TransformBuffer:
     """The `TransformBuffer` of a recording, read once for all its clouds (keyed on the file's mtime and
     size, so an edited recording is read again)."""
+    # tf reads recordings: scipy.spatial, rosbags and the reader stack (+0.4 s measured); cloud files never need it
     from sa_cli.replay.tf import TransformBuffer
 
     return TransformBuffer.from_recording(path)
@@ -626,8 +626,6 @@ def cloud_pose_from_tf(path: str | Path, cloud: Cloud, ground_frame: str) -> Flo
     Raises:
         TransformError: no frame id or stamp, no such frames in the tree, or the stamp outside it.
     """
-    from sa_cli.replay.tf import TransformError
-
     if not cloud.frame_id or "stamp_ns" not in cloud.meta:
         raise TransformError("the cloud has no header frame_id / stamp to look its pose up with", path)
     p = Path(path).resolve()
@@ -661,7 +659,7 @@ def read_cloud_message(
     Raises:
         CloudError: the topic is absent, the index out of range, or the reader is unavailable.
     """
-    try:
+    try:  # the reader stack and rosbags (+0.1 s measured): only clouds in recordings need them
         from sa_cli.replay import read_messages
     except ImportError:
         raise CloudError("reading clouds from recordings needs sa_cli.replay.read_messages", path) from None

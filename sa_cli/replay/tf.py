@@ -21,15 +21,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sa_cli.data import FloatArray, IntArray
-from sa_cli.errors import LogFormatError
+from sa_cli.errors import TransformError as TransformError  # re-exported: defined in errors
 from sa_cli.replay.reader import read_messages
 
 TF_TOPICS = ("/tf", "/tf_static")
 MAX_EXTRAPOLATION_NS = 500_000_000
-
-
-class TransformError(LogFormatError):
-    """A frame is unknown, two frames are not connected, or a stamp lies outside the recorded span."""
 
 
 @dataclass
