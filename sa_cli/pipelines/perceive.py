@@ -31,7 +31,7 @@ from sa_cli.algorithms.perception.docking import (
 )
 from sa_cli.algorithms.perception.segment import Segmentation, SegmentConfig, segment_scene
 from sa_cli.config import replace as config_replace
-from sa_cli.errors import CloudError, ConfigError, SaError, SchemaError
+from sa_cli.errors import CloudError, ConfigError, SaError, SchemaError, TransformError
 from sa_cli.outputs import (
     atomic_path,
     check_writable,
@@ -43,7 +43,6 @@ from sa_cli.outputs import (
 )
 from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec, read_cloud
-from sa_cli.replay.tf import TransformError
 from sa_cli.sim import scenes as sc
 
 Progress = Callable[[int], None] | None
