@@ -38,6 +38,7 @@ from sa_cli.algorithms.perception.surface import estimate_normals
 from sa_cli.errors import CloudError, ConfigError, LogFormatError, SchemaError
 from sa_cli.outputs import to_jsonable, write_json
 from sa_cli.parallel import ExecutorConfig, map_ordered
+from sa_cli.pipelines.perceive import cloud_info, load_cloud
 from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec
 from sa_cli.sim.scenes import make_object_scene, render_object_scene
 
@@ -171,9 +172,6 @@ def cloud_record(
         CloudError: unreadable cloud or no table plane.
         TransformError: `base_frame` not connected to the cloud's frame in the recording's `/tf`.
     """
-    # load_cloud reads recordings: the replay stack + rosbags (+0.5 s), which generated scenes never need
-    from sa_cli.pipelines.perceive import cloud_info, load_cloud
-
     cloud = load_cloud(spec, topic=topic, index=index)
     if base_from_sensor is None and base_frame:
         path = parse_cloud_spec(str(spec))[0]
@@ -296,9 +294,6 @@ def descriptor_record(
         ConfigError: unknown descriptor or bad parameters.
         CloudError: unreadable cloud.
     """
-    # load_cloud reads recordings: the replay stack + rosbags (+0.5 s), which generated scenes never need
-    from sa_cli.pipelines.perceive import cloud_info, load_cloud
-
     if descriptor not in ("rsd", "grsd", "pc", "gpcsd"):
         raise ConfigError(f"--descriptor must be rsd, grsd, pc or gpcsd, got {descriptor!r}")
     if not 0 < radius < float("inf"):
