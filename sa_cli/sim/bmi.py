@@ -23,6 +23,7 @@ from scipy import linalg, signal
 from sa_cli.algorithms import bmi
 from sa_cli.errors import ConfigError
 from sa_cli.replay.trial import Trial, TrialEvent, TrialInfo
+from sa_cli.sim.arm import Arm
 
 BOWL_NAMES = ("bowl_left", "bowl_centre", "bowl_right")
 
@@ -188,8 +189,6 @@ def plan_segments(arm: object, layout: BmiTaskLayout) -> tuple[np.ndarray, list[
     The plan does not depend on the target bowl: the carry sweeps over all three, and where the cup is
     poured depends only on when the participant switches.
     """
-    from sa_cli.sim.arm import Arm
-
     assert isinstance(arm, Arm)
     q0 = np.array(arm.spec.home)
     _, orientation = arm.fk(q0)
@@ -235,8 +234,6 @@ def simulate_trial(
         The trial (50 Hz) and its ground truth: the intended switch time, where the arm was when S
         fired, and whether that was over the target bowl (`switched_over_target`) or past it (`late`).
     """
-    from sa_cli.sim.arm import Arm
-
     assert isinstance(arm, Arm)
     rng = np.random.default_rng([participant.seed, 100 + trial_index])
     q0, segments = plan
@@ -334,8 +331,6 @@ def simulate_participant(
     participant: BmiParticipant, design: BmiStudyDesign, layout: BmiTaskLayout, cfg: bmi.BmiConfig,
 ) -> tuple[Trial, list[Trial], list[dict[str, object]]]:
     """The calibration session and the randomized trials (each bowl `trials_per_bowl` times) of one user."""
-    from sa_cli.sim.arm import Arm
-
     calib_body = calibration_body(participant, design)
     cal = bmi.calibrate(calib_body, design.rate_hz, cfg)
     n = calib_body.shape[0]

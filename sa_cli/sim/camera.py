@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sa_cli.errors import SimulationError
+from sa_cli.sim.arm import p  # pybullet, imported with its C-level stdout banner silenced
 
 
 @dataclass(frozen=True)
@@ -132,8 +133,6 @@ def render(
     Returns:
         The organized cloud in the optical frame.
     """
-    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
-
     spec = spec or CameraSpec()
     spec.validate()
     pose = np.asarray(world_from_camera, dtype=np.float64)

@@ -28,6 +28,7 @@ from typing import ClassVar
 import numpy as np
 
 from sa_cli.algorithms import blending, policy
+from sa_cli.algorithms.inference.base import get_method
 from sa_cli.algorithms.inference.config import InferenceConfig
 from sa_cli.algorithms.inference.online import OnlineEstimator
 from sa_cli.algorithms.interfaces import layout
@@ -59,8 +60,6 @@ class CounterfactualConfig:
 
     def validate(self) -> None:
         """Raises: ConfigError for bad tolerances or an unknown method."""
-        from sa_cli.algorithms.inference.base import get_method
-
         if not self.pos_tol_m > 0 or not self.rot_tol_deg > 0:
             raise ConfigError("counterfactual tolerances must be > 0")
         try:

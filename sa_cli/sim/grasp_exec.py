@@ -27,7 +27,7 @@ import numpy as np
 
 from sa_cli.algorithms.rotations import quat_from_matrix, quat_from_yaw, quat_multiply, quat_to_matrix
 from sa_cli.errors import ConfigError, SchemaError, SimulationError
-from sa_cli.sim.arm import Arm, BulletClient, connect, p
+from sa_cli.sim.arm import Arm, BulletClient, arm_spec, connect, p
 
 PRIMITIVES = ("cylinder", "box", "sphere")
 
@@ -78,8 +78,6 @@ class GraspConfig:
 
     def validate(self) -> None:
         """Raises: ConfigError naming the first invalid option."""
-        from sa_cli.sim.arm import arm_spec
-
         arm_spec(self.arm)
         positive = ("approach_distance_m", "lift_m", "close_force_n", "time_step", "ik_tolerance_m",
                     "lift_tolerance_m")
@@ -311,6 +309,8 @@ class GraspWorld:
             raise SchemaError(f"not a table-top object scene (missing {exc})") from None
 
         def build(client: BulletClient) -> dict[str, int]:
+            # scenes pulls scipy.spatial and perception (+0.7 s measured); pipelines.robot imports this module
+            # for `sa robot replay` / `counterfactual` too, which never build a scene
             from sa_cli.sim.scenes import add_scene_objects
 
             # The table top as a plane (the compound table's legs cannot touch the hand and make every

@@ -37,6 +37,8 @@ from sa_cli.algorithms.perception.docking import (
 from sa_cli.algorithms.perception.geometry2d import convex_hull_2d
 from sa_cli.algorithms.rotations import quat_from_yaw, quat_multiply, quat_to_matrix
 from sa_cli.errors import SimulationError
+from sa_cli.outputs import to_jsonable
+from sa_cli.sim.arm import p  # pybullet, imported with its C-level stdout banner silenced
 from sa_cli.sim.camera import CameraSpec, level_pose, look_at_pose, render
 
 INCH = 0.0254
@@ -95,8 +97,6 @@ def add_bodies(client: int, bodies: Sequence[dict], roles: Sequence[str] | None 
     Raises:
         SimulationError: an unknown part shape.
     """
-    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
-
     ids: dict[str, int] = {}
     for b in bodies:
         if roles is not None and b["role"] not in roles:
@@ -499,8 +499,6 @@ def _object_visibility(client: int, scene: dict, ids: dict[str, int], pose: np.n
     Returns:
         Object name → {"points", "unoccluded_points", "visible_fraction", "handle_points"}.
     """
-    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
-
     objects = [b for b in scene["bodies"] if b["role"] == "object" and b["name"] in ids]
     eye = pose[:3, 3]
     # bounding spheres seen from the eye: an object can only be occluded by a nearer one whose angular
@@ -560,8 +558,6 @@ def render_scene_views(
         Per view: {"xyz" (H, W, 3) float32, "label" (H, W) int32, "rgb", "world_from_camera" (4, 4)}, plus
         "visibility" (object name → counts) when asked.
     """
-    from sa_cli.sim.arm import p  # imported with its C-level stdout banner silenced
-
     client = p.connect(p.DIRECT)
     try:
         ids = add_bodies(client, scene["bodies"])
@@ -826,6 +822,4 @@ def generate_objects(
 
 def to_jsonable_scene(scene: dict) -> dict[str, Any]:
     """A deep copy of a scene with numpy values turned into lists/floats."""
-    from sa_cli.outputs import to_jsonable
-
     return to_jsonable(scene)
