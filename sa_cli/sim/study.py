@@ -33,10 +33,14 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.algorithms.rationality import RationalityConfig, fit_beta, fit_betas
 from sa_cli.config import from_dict, load_toml, merge
 from sa_cli.data import IntArray
 from sa_cli.errors import ConfigError, SaError, SimulationError
+from sa_cli.outputs import check_writable, run_directory, write_manifest, write_table, write_text
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
+from sa_cli.replay import write_trials
 from sa_cli.replay.trial import GROUPS, INTERFACES, HumanPrediction, Trial, TrialInfo
 from sa_cli.safe_names import safe_component
 from sa_cli.sim.kinematics import quat_from_rpy
@@ -50,6 +54,7 @@ from sa_cli.sim.users import (
     simulate_batch,
     simulate_trials,
 )
+from sa_cli.stats.metrics import completion_time
 
 DESIGN_DIR = Path(__file__).resolve().parent / "designs"
 BUILTIN_DESIGNS = ("chapter6", "small")
@@ -215,16 +220,12 @@ def user_config(design: Mapping[str, Any]) -> UserConfig:
 
 def inference_config(design: Mapping[str, Any]) -> Any:
     """The online estimator's `InferenceConfig` (defaults ← the design's ``[inference]`` table)."""
-    from sa_cli.algorithms.inference.config import InferenceConfig
-
     base = dataclasses.asdict(InferenceConfig())
     return from_dict(InferenceConfig, merge(base, design.get("inference", {})), "inference")
 
 
 def fit_config(design: Mapping[str, Any]) -> Any:
     """The `RationalityConfig` used to fit β on the training trials (no bootstrap unless asked)."""
-    from sa_cli.algorithms.rationality import RationalityConfig
-
     base = {**dataclasses.asdict(RationalityConfig()), "bootstrap": 0}
     return from_dict(RationalityConfig, merge(base, design.get("fit_beta", {})), "fit_beta")
 
@@ -449,8 +450,6 @@ class OnlineAssistant:
 
 def fit_subject_beta(trials: Sequence[Trial], design: Mapping[str, Any]) -> tuple[float, bool]:
     """β* of RBII-2 from a subject's training trials; (β, fitted) — the config default if the fit fails."""
-    from sa_cli.algorithms.rationality import fit_beta
-
     icfg = inference_config(design)
     try:
         fit = fit_beta(list(trials), icfg, fit_config(design))
@@ -463,8 +462,6 @@ def fit_subject_beta(trials: Sequence[Trial], design: Mapping[str, Any]) -> tupl
 def fit_subject_betas(trainings: Sequence[Sequence[Trial]], design: Mapping[str, Any]) -> list[tuple[float, bool]]:
     """`fit_subject_beta` of several subjects in one batched fit (`fit_betas`: the fit never mixes subjects'
     trials, so each β is the one fitted alone); per subject if the batched fit fails."""
-    from sa_cli.algorithms.rationality import fit_betas
-
     icfg = inference_config(design)
     try:
         fits = fit_betas({i: list(t) for i, t in enumerate(trainings)}, icfg, fit_config(design))
@@ -530,8 +527,6 @@ def likert_rows(
 
 
 def _completion(tr: Trial) -> float:
-    from sa_cli.stats.metrics import completion_time
-
     return completion_time(tr)
 
 
@@ -727,8 +722,6 @@ def _finish_subject(
     likert = likert_rows(design, traits, trials, rng_likert)
     files: list[str] = []
     if out_dir is not None:
-        from sa_cli.replay import write_trials
-
         out = Path(out_dir)
         for tr in trials:
             path = out / tr.source
@@ -819,8 +812,6 @@ def simulate_study(
         ConfigError: an invalid design or option. OutputExistsError: outputs exist without `force`.
     """
     import pandas as pd
-
-    from sa_cli.outputs import check_writable, run_directory, write_manifest, write_table, write_text
 
     if fmt not in FORMATS:
         raise ConfigError(f"unknown format {fmt!r} (use {', '.join(FORMATS)})")
