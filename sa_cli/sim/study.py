@@ -33,7 +33,11 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from sa_cli.algorithms.blending import alpha as blend_alpha
+from sa_cli.algorithms.blending import pad_goals
 from sa_cli.algorithms.inference.config import InferenceConfig
+from sa_cli.algorithms.inference.online import OnlineEstimator
+from sa_cli.algorithms.policy import autonomy_commands
 from sa_cli.algorithms.rationality import RationalityConfig, fit_beta, fit_betas
 from sa_cli.config import from_dict, load_toml, merge
 from sa_cli.data import IntArray
@@ -413,9 +417,6 @@ class OnlineAssistant:
 
     def __init__(self, specs: Sequence[TrialSpec], method: str | Sequence[str], cfg: Any,
                  beta: float | Sequence[float] | None = None) -> None:
-        from sa_cli.algorithms.blending import pad_goals
-        from sa_cli.algorithms.inference.online import OnlineEstimator
-
         n = len(specs)
         self.goals, self.goal_mask = pad_goals([s.goals for s in specs])
         methods = [method] * n if isinstance(method, str) else list(method)
@@ -432,9 +433,6 @@ class OnlineAssistant:
 
     def step(self, x: np.ndarray, q: np.ndarray, u_h: np.ndarray, dof_mask: np.ndarray) -> AssistStep:
         """One closed-loop step (see `sa_cli.sim.users.Assistant`)."""
-        from sa_cli.algorithms.blending import alpha
-        from sa_cli.algorithms.policy import autonomy_commands
-
         n, g = self.goal_mask.shape
         belief = np.zeros((n, g))
         pred = np.zeros(n, dtype=np.int64)
@@ -444,7 +442,7 @@ class OnlineAssistant:
             belief[rows], pred[rows], conf[rows] = b, p, c
         u_all = autonomy_commands(x, q, self.goals, self.goal_mask, self.cfg.policy)
         u_r = u_all[self.rows, pred]
-        return AssistStep(alpha=alpha(conf, self.cfg.blend), confidence=conf, predicted_goal=pred,
+        return AssistStep(alpha=blend_alpha(conf, self.cfg.blend), confidence=conf, predicted_goal=pred,
                           belief=belief, u_r=u_r)
 
 
