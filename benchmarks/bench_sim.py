@@ -67,12 +67,16 @@ def main() -> None:
 def subjects(design: dict, n: int = 8) -> None:
     """`n` subjects of one interface together (one chunk) against one at a time, CPU seconds."""
     slots = [s for s in allocate_subjects(design) if s.interface == "snp"][:n]
-    seeds = np.random.SeedSequence(0).spawn(len(allocate_subjects(design)))
+
+    def seeds() -> list[np.random.SeedSequence]:  # fresh each time: spawning advances a SeedSequence
+        return np.random.SeedSequence(0).spawn(len(allocate_subjects(design)))
+
     start = time.process_time()
-    together = simulate_subjects(design, slots, [seeds[s.index] for s in slots], keep_trials=True)
+    together = simulate_subjects(design, slots, [seeds()[s.index] for s in slots], keep_trials=True)
     t_chunk = time.process_time() - start
+    fresh = seeds()
     start = time.process_time()
-    alone = [simulate_subject(design, s, seeds[s.index], keep_trials=True) for s in slots]
+    alone = [simulate_subject(design, s, fresh[s.index], keep_trials=True) for s in slots]
     t_alone = time.process_time() - start
     same = all(a.trials is not None and b.trials is not None and a.beta == b.beta
                and all(x.equals(y, atol=0) for x, y in zip(a.trials, b.trials, strict=True))
