@@ -100,10 +100,16 @@ def main() -> None:
                 same = _same_run(runs["local"], runs["dask"])
                 print(f"|   | local vs dask: run directories {'identical' if same else 'DIFFER'} | | | | | | | | | |")
     if len(studies) > 1:
+        import statistics
+
         for (kind, label), rows in results.items():
-            small = min(rows)
-            big = max(rows)
-            print(f"   {kind} {label}: steps ×{big[0] / small[0]:.1f} → wall ×{big[1] / small[1]:.1f}, "
+            by_steps: dict[int, list[tuple[int, float, float, float]]] = {}
+            for row in rows:
+                by_steps.setdefault(row[0], []).append(row)
+            # the median of each study's runs, smallest study against largest
+            small, big = (tuple(statistics.median(r[i] for r in by_steps[n]) for i in range(4))
+                          for n in (min(by_steps), max(by_steps)))
+            print(f"   {kind} {label} (medians): steps ×{big[0] / small[0]:.1f} → wall ×{big[1] / small[1]:.1f}, "
                   f"CPU ×{big[2] / small[2]:.1f}, peak RSS ×{big[3] / small[3]:.1f}")
 
 
