@@ -18,6 +18,7 @@ import pandas as pd
 
 from sa_cli.algorithms.inference import METHODS, InferenceConfig
 from sa_cli.config import StatsConfig, build_config
+from sa_cli.data import CONFIDENCE_THRESHOLD
 from sa_cli.errors import SaError, SchemaError, StatsError
 from sa_cli.outputs import check_writable, require_complete, write_json, write_table
 from sa_cli.pipelines.findings import ALPHA, CLAIMS, FINDING_COLUMNS, check_findings, omnibus_p
@@ -25,7 +26,6 @@ from sa_cli.pipelines.fit_beta import compare_test
 from sa_cli.replay.load import load_trials
 from sa_cli.report.rundir import copy_inputs, has_examples, own_other_columns, pick_example_ids, write_examples
 from sa_cli.stats.metrics import (
-    CONFIDENCE_THRESHOLD,
     N_BINS,
     assistance_label,
     assistance_means,

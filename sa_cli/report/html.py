@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from sa_cli.data import CONFIDENCE_THRESHOLD
 from sa_cli.errors import SaError, SchemaError
 from sa_cli.outputs import check_writable, require_complete, write_text
 from sa_cli.parallel import ExecutorConfig, map_ordered
@@ -26,7 +27,7 @@ from sa_cli.report import figures as F
 from sa_cli.report.beta_curves import plot_beta_curves
 from sa_cli.report.results import figure_jobs, metric_section, render
 from sa_cli.report.rundir import has_examples, input_table, own_other_columns, pick_example_ids, read_example
-from sa_cli.stats.metrics import BETA_STAGE, CONFIDENCE_THRESHOLD, assistance_label, inference_mask
+from sa_cli.stats.metrics import BETA_STAGE, assistance_label, inference_mask
 from sa_cli.study.analysis import analyze_table
 from sa_cli.study.spec import DesignSpec, TestsSpec
 
