@@ -327,6 +327,8 @@ def _summary(
     out: dict[str, dict[str, Any]] = {}
     for m, name in enumerate(names):
         rows = np.flatnonzero(method == m)
+        n_rows = rows.size
+        rows = rows[trial[rows] >= 0]  # a missing trial_id (code -1) belongs to no trial, as in a groupby
         known = rows[true_goal[rows] >= 0]
         key = trial[known]
         n_per = np.bincount(key)
@@ -338,9 +340,13 @@ def _summary(
             shares[lab] = float(frac.sum() / frac.size * 100) if known.size else float("nan")
         ll = pd.Series(logloss[known]).groupby(key).mean()
         # the row of each trial's last step (its first row at the largest step)
-        order = rows[np.lexsort((-step[rows], trial[rows]))]
-        first = np.r_[True, trial[order][1:] != trial[order][:-1]] if order.size else np.zeros(0, bool)
-        last = order[first]
+        t_r, s_r = trial[rows], step[rows]
+        top = np.full(int(t_r.max(initial=-1)) + 1, np.iinfo(np.int64).min)
+        np.maximum.at(top, t_r, s_r)
+        at_top = np.flatnonzero(s_r == top[t_r])
+        first = np.full(top.size, -1)
+        first[t_r[at_top][::-1]] = at_top[::-1]  # assigned last to first: each trial keeps its first row
+        last = rows[first[first >= 0]]
         last = last[true_goal[last] >= 0]
         out[name] = {
             "pct_correct_confident": shares["correct_confident"],
@@ -349,9 +355,9 @@ def _summary(
             "mean_logloss": float(ll.mean()) if ll.notna().any() else float("nan"),
             "pct_final_correct": float(np.count_nonzero(pred_goal[last] == true_goal[last]) / last.size * 100)
             if last.size else float("nan"),
-            "n_trials": int(np.unique(trial[rows]).size),
+            "n_trials": int(np.count_nonzero(np.bincount(t_r))),
             "n_trials_with_true_goal": int(present.size),
-            "n_steps": int(rows.size),
+            "n_steps": int(n_rows),
         }
     return out
 
