@@ -14,8 +14,11 @@ from sa_cli.outputs import read_table, write_table
 
 
 def _configs() -> list[tuple[type, str]]:
+    from sa_cli.algorithms.bmi import BmiConfig
     from sa_cli.algorithms.inference.config import InferenceConfig
+    from sa_cli.algorithms.perception.docking import DockingConfig
     from sa_cli.algorithms.perception.grasping import GraspDetectionConfig
+    from sa_cli.algorithms.perception.segment import SegmentConfig
     from sa_cli.algorithms.rationality.config import RationalityConfig
     from sa_cli.pipelines.confusion import CalibrationConfig
     from sa_cli.pipelines.robot import RobotReplayConfig
@@ -24,7 +27,8 @@ def _configs() -> list[tuple[type, str]]:
 
     return [(StatsConfig, "stats"), (InferenceConfig, "inference"), (RationalityConfig, "fit_beta"),
             (GraspDetectionConfig, "grasps"), (GraspConfig, "grasp"), (CounterfactualConfig, "counterfactual"),
-            (RobotReplayConfig, "robot"), (CalibrationConfig, "confusion")]
+            (RobotReplayConfig, "robot"), (CalibrationConfig, "confusion"), (SegmentConfig, "segment"),
+            (DockingConfig, "docking"), (BmiConfig, "bmi")]
 
 
 @pytest.mark.parametrize(("cls", "section"), _configs(), ids=[c.__name__ for c, _ in _configs()])
@@ -92,7 +96,7 @@ def test_check_strict_raises_only_with_strict_and_failures() -> None:
 
 
 def test_one_strict_help_text() -> None:
-    """Every --strict of the commands converted to StrictOpt says the same thing."""
+    """Every --strict says the same thing (one declaration, commands._common.StrictOpt)."""
     import typer
 
     from sa_cli.cli import app
@@ -100,7 +104,19 @@ def test_one_strict_help_text() -> None:
     root = typer.main.get_command(app)
     helps = set()
     for group, command in [("log", "info"), ("log", "export"), ("infer", "replay"), ("infer", "confusion"),
-                           ("robot", "replay"), ("robot", "counterfactual")]:
+                           ("robot", "replay"), ("robot", "counterfactual"), ("perceive", "segment"),
+                           ("perceive", "docking"), ("perceive", "grasps"), ("bmi", "analyze")]:
         cmd = root.commands[group].commands[command]  # type: ignore[attr-defined]
         helps |= {p.help for p in cmd.params if p.name == "strict"}
+    helps |= {p.help for p in root.commands["fit-beta"].params if p.name == "strict"}  # type: ignore[attr-defined]
     assert len(helps) == 1
+
+
+def test_former_failed_errors_are_partial_failures() -> None:
+    from sa_cli.errors import LogFormatError
+    from sa_cli.pipelines.fit_beta import FitBetaFailed
+    from sa_cli.pipelines.replay import ReplayFailed
+
+    assert issubclass(ReplayFailed, PartialFailure) and issubclass(FitBetaFailed, PartialFailure)
+    assert issubclass(FitBetaFailed, LogFormatError)  # still caught where a LogFormatError was
+    assert ReplayFailed("x").exit_code == FitBetaFailed("x").exit_code == 2
