@@ -17,6 +17,7 @@ a waypoint is passed when the remaining distance falls below `advance_distance`;
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy import signal
@@ -51,6 +52,8 @@ class BmiConfig:
         success_radius_m: a pour succeeds when S fires with the cup within this horizontal distance of
             the target bowl's centre (about a bowl's radius; choice).
     """
+
+    section: ClassVar[str] = "bmi"  # its table in a TOML config (sa_cli.config.build_config)
 
     n_components: int = 2
     speed_low_percentile: float = 5.0

@@ -16,8 +16,10 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     SetOpt,
+    StrictOpt,
     VerboseOpt,
     WorkersOpt,
+    check_strict,
     executor_option,
     info,
     print_json,
@@ -72,7 +74,7 @@ def analyze(
     rate: Annotated[float, typer.Option("--rate", help="Analysis rate (Hz).")] = 50.0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
-    strict: Annotated[bool, typer.Option("--strict", help="Exit 2 if any input could not be read.")] = False,
+    strict: StrictOpt = False,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -86,7 +88,6 @@ def analyze(
 
     Example:  sa bmi analyze bmi-study/logs --out bmi-analysis
     """
-    from sa_cli.errors import SchemaError
     from sa_cli.pipelines.bmi import analyze_bmi
 
     set_verbosity(quiet, verbose)
@@ -103,8 +104,7 @@ def analyze(
             f"{summary['success_rate']:.0%}, completion {summary['completion_time_mean_s']:.1f} s, "
             f"jerk {summary['jerk_mean']:.3g} m/s³ → {out}"
         )
-    if strict and summary["failures"]:
-        raise SchemaError(f"{len(summary['failures'])} input(s) could not be read")
+    check_strict(strict, summary["failures"])
 
 
 def simulate_bmi(

@@ -16,6 +16,7 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     SetOpt,
+    StrictOpt,
     VerboseOpt,
     WorkersOpt,
     bar_hidden,
@@ -54,7 +55,7 @@ def fit_beta(
         str, typer.Option("--true-goal", help="recorded (default) or final: unlabelled steps get the goal "
                           "nearest the trial's end (foreign recordings).")
     ] = "recorded",
-    strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero if any recording fails.")] = False,
+    strict: StrictOpt = False,
     cache: Annotated[Path | None, typer.Option("--cache", help="Decode cache directory.")] = None,
     force: ForceOpt = False,
     json_: JsonOpt = False,

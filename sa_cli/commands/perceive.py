@@ -19,8 +19,10 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     SetOpt,
+    StrictOpt,
     VerboseOpt,
     WorkersOpt,
+    check_strict,
     console,
     executor_option,
     info,
@@ -39,7 +41,6 @@ TopicOpt = Annotated[str | None, typer.Option("--topic", help="PointCloud2 topic
 IndexOpt = Annotated[int | None, typer.Option("--index", help="Message index on --topic (0-based).")]
 TimeOpt = Annotated[float | None, typer.Option("--time", help="Seconds after the topic's first message.")]
 UnitsOpt = Annotated[str, typer.Option("--units", help="auto (detect millimetres), m or mm.")]
-StrictOpt = Annotated[bool, typer.Option("--strict", help="Exit non-zero when any input fails.")]
 
 
 def _require_some(records: list, failures: list[tuple[str, str]]) -> None:
@@ -53,8 +54,7 @@ def _require_some(records: list, failures: list[tuple[str, str]]) -> None:
 def _failures(failures: list[tuple[str, str]], strict: bool) -> None:
     for path, msg in failures:
         warn(f"skipped {path}: {msg}" if not msg.startswith(path) else f"skipped: {msg}")
-    if failures and strict:
-        raise CheckFailed(f"{len(failures)} input(s) failed")
+    check_strict(strict, failures)
 
 
 @app.command("segment")

@@ -15,8 +15,10 @@ from sa_cli.commands._common import (
     QuietOpt,
     SchedulerOpt,
     SetOpt,
+    StrictOpt,
     VerboseOpt,
     WorkersOpt,
+    check_strict,
     echo,
     executor_option,
     info,
@@ -58,7 +60,7 @@ def grasps(
         str | None, typer.Option("--base-frame", help="Or, for clouds in recordings: the robot base frame of "
                                                       "their /tf (grasps in that frame).")
     ] = None,
-    strict: Annotated[bool, typer.Option("--strict", help="Exit non-zero when any cloud fails.")] = False,
+    strict: StrictOpt = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     workers: WorkersOpt = 1,
@@ -120,8 +122,7 @@ def grasps(
         info(f"wrote {out}")
     if json_:
         print_records(records, failures, format=pg.FORMAT, config=doc["config"])
-    if failures and strict:
-        raise CheckFailed(f"{len(failures)} of {len(clouds)} clouds failed")
+    check_strict(strict, failures, len(clouds), "cloud(s)")
 
 
 def descriptors(

@@ -34,7 +34,7 @@ from sa_cli.algorithms.rationality import (
     usable_trials,
 )
 from sa_cli.config import build_config
-from sa_cli.errors import ConfigError, LogFormatError, SchemaError, StatsError
+from sa_cli.errors import ConfigError, LogFormatError, PartialFailure, SchemaError, StatsError
 from sa_cli.outputs import build_manifest, check_writable, write_json, write_table
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.pipelines.replay import true_goal_from_final
@@ -96,7 +96,7 @@ def compare_test_record(table: pd.DataFrame | None) -> dict[str, Any] | None:
             "n_own_better": int((table["logloss_own"] < table["logloss_other"]).sum())}
 
 
-class FitBetaFailed(LogFormatError):
+class FitBetaFailed(PartialFailure, LogFormatError):
     """``--strict`` and some recordings could not be read (the outputs were written)."""
 
 

@@ -36,7 +36,7 @@ from sa_cli.algorithms.inference import (
 from sa_cli.algorithms.inference.peers import confusion_table
 from sa_cli.config import build_config
 from sa_cli.config import replace as config_replace
-from sa_cli.errors import ConfigError, SaError, SchemaError
+from sa_cli.errors import ConfigError, PartialFailure, SchemaError
 from sa_cli.outputs import (
     atomic_path,
     check_writable,
@@ -63,7 +63,7 @@ from sa_cli.stats.metrics import (
 LABELS = ("correct_confident", "uncertain", "incorrect_confident")
 
 
-class ReplayFailed(SaError):
+class ReplayFailed(PartialFailure):
     """`--strict` was given and some recordings or trials could not be replayed (exit code 2)."""
 
 

@@ -28,6 +28,7 @@ without a recorded pose.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -109,6 +110,8 @@ class DockingConfig:
             top, not the floor (m; the ch. 5 camera is 1.30 m up, tables at least 28 in).
         seed: RNG seed.
     """
+
+    section: ClassVar[str] = "docking"  # its table in a TOML config (sa_cli.config.build_config)
 
     camera_height: float = 1.30
     up_axis: tuple[float, float, float] = (0.0, -1.0, 0.0)

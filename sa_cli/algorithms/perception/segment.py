@@ -10,6 +10,7 @@ The RANSAC planes (`ransac`) and 2-D shapes (`geometry2d`) it builds on are re-e
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -143,6 +144,8 @@ class SegmentConfig:
             largest part count as table when bounding the object search (objects cut the table).
         seed: RNG seed of RANSAC.
     """
+
+    section: ClassVar[str] = "segment"  # its table in a TOML config (sa_cli.config.build_config)
 
     plane_threshold: float = 0.008
     up_axis: tuple[float, float, float] | None = (0.0, -1.0, 0.0)
