@@ -1,4 +1,4 @@
-"""Throughput of the batched inference engine vs the per-trial, per-step reference (issue 3).
+"""Throughput of the batched inference engine vs the per-trial, per-step reference.
 
 Batch: 500 trials × 600 steps × 4 goals (synthetic random-walk trials, joystick3 modes). Every method
 runs over the whole batch; the reference (`reference_inference.py`) runs trial by trial, step by step

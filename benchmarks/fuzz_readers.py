@@ -1,4 +1,4 @@
-"""Seeded fuzzing of every reader through the `sa` command line (issue 16; not run by the test suite).
+"""Seeded fuzzing of every reader through the `sa` command line (not run by the test suite).
 
 For each input class a valid file is written, then mutated N times with seeded byte- and text-level
 mutations (bit flips, overwritten runs, truncation, inserted / duplicated / zeroed bytes; for text formats

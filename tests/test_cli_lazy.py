@@ -1,4 +1,4 @@
-"""`sa --help` stays fast: it builds no subcommand and imports no heavy library (issue 15 item 3)."""
+"""`sa --help` stays fast: it builds no subcommand and imports no heavy library."""
 
 from __future__ import annotations
 

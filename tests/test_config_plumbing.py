@@ -1,4 +1,4 @@
-"""Plumbing declared once (#18): config sections by class attribute, read_table, PartialFailure, --strict."""
+"""Plumbing declared once: config sections by class attribute, read_table, PartialFailure, --strict."""
 
 from __future__ import annotations
 

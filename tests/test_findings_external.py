@@ -1,4 +1,4 @@
-"""A new user's first day on real Kinova bags (issue 16): replay → summarize → fit-beta, one design at a time.
+"""A new user's first day on real Kinova bags: replay → summarize → fit-beta, one design at a time.
 
 The 11 argallab `kd` bags are hand-guided teleoperation of a JACO with no goals and no intent labels, so
 the goals come from a file and the true goal from each trial's end (`--true-goal final`).

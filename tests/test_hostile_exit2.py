@@ -1,4 +1,4 @@
-"""Hostile input, bad input is exit 2 with one line (issue 16): what readers raise becomes the file's problem,
+"""Hostile input, bad input is exit 2 with one line: what readers raise becomes the file's problem,
 batches go on past bad files and list them, config/goals/map/cloud errors name the right file."""
 
 from __future__ import annotations

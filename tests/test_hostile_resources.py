@@ -1,4 +1,4 @@
-"""Hostile input, bounded resources (issue 16): decompression bounded by the declared size and a cap,
+"""Hostile input, bounded resources: decompression bounded by the declared size and a cap,
 YAML aliases refused, neighbourhoods capped, huge design counts refused before anything runs."""
 
 from __future__ import annotations

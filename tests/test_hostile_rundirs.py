@@ -1,4 +1,4 @@
-"""Hostile runs on run directories (issue 16): two runs on one --out cannot mix their files, an interrupted
+"""Hostile runs on run directories: two runs on one --out cannot mix their files, an interrupted
 run leaves no partial folder, --force replaces a run whole; paired single-file outputs appear together."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Hostile input, security and data safety (issue 16): names from inputs never leave the output folder,
+"""Hostile input, security and data safety: names from inputs never leave the output folder,
 paths read from inputs are confined, two runs on one --out cannot mix, Ctrl-C leaves no partial study."""
 
 from __future__ import annotations

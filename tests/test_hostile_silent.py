@@ -1,4 +1,4 @@
-"""Hostile input, silently wrong results (issue 16): what used to read as a smaller or garbled result with
+"""Hostile input, silently wrong results: what used to read as a smaller or garbled result with
 exit 0 is now an error (or a reported problem) that names what is wrong."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""`sa report RUN` reads only RUN (#18): the example trials and input tables live in the run directory.
+"""`sa report RUN` reads only RUN: the example trials and input tables live in the run directory.
 
-The example figures are compared byte for byte with the ones drawn the pre-#18 way, from the trial re-read
+The example figures are compared byte for byte with the ones drawn the earlier way, from the trial re-read
 out of its recording; the report is redrawn after the recordings are moved away and must not change.
 """
 
@@ -103,7 +103,7 @@ def test_the_run_holds_the_example_trials(made: tuple[Path, Path, Path]) -> None
 
 
 def test_example_figures_are_those_drawn_from_the_recording(made: tuple[Path, Path, Path], tmp_path: Path) -> None:
-    """The pre-#18 report re-read the recording for the 3-D path and the mode bands: the same bytes."""
+    """The earlier report re-read the recording for the 3-D path and the mode bands: the same bytes."""
     _, run, rep = made
     trials = pd.read_parquet(run / "trials.parquet")
     beliefs, preds = pd.read_parquet(run / "beliefs.parquet"), pd.read_parquet(run / "predictions.parquet")

@@ -1,4 +1,4 @@
-"""The chapter-6 analysis through the study analysis core (issue 14, item 4).
+"""The chapter-6 analysis through the study analysis core.
 
 * `sa stats summarize` aggregates (``aggregate_cells``) and tests (``test_cells``) with `sa_cli.study.analysis`;
   its tables are byte-identical to those of the implementation it replaced (kept below as the reference:

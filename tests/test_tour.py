@@ -148,7 +148,7 @@ ORDER = [
     "sa infer evaluate", "sa infer compare", "sa infer confusion", "sa stats summarize", "sa stats anova",
     "sa report", "sa robot counterfactual", "sa robot replay", "sa perceive docking", "sa perceive score",
     "sa perceive segment", "sa perceive grasps", "sa perceive descriptors", "sa robot grasp",
-    "sa simulate trial", "sa bmi calibrate", "sa bmi analyze",
+    "sa simulate trial", "sa perceive score-trials", "sa bmi calibrate", "sa bmi analyze",
 ]
 
 

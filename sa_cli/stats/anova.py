@@ -3,7 +3,7 @@
 Long DataFrame and column names in, one tidy row per effect out. The F tests come from the sums of
 squares of the subject × cell table (one value per subject and cell), the textbook decomposition
 that :class:`statsmodels.stats.anova.AnovaRM` also computes — but AnovaRM fits a dummy-coded OLS
-whose design matrix grows with rows × subjects (32,000 subjects: a 96,000-column matrix, issue 16);
+whose design matrix grows with rows × subjects (32,000 subjects: a 96,000-column matrix);
 here every step is O(subjects · cells) and the sphericity statistics O(cells²). Beside F this module
 gives Mauchly's test of sphericity, the Greenhouse–Geisser and Huynh–Feldt ε and corrected p,
 partial η², explicit listwise deletion (the removed subjects are named), mixed within × between
