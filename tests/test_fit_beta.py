@@ -170,7 +170,9 @@ def test_cli_bad_recording_is_listed_and_strict_fails(logs: Path, tmp_path: Path
     with pytest.raises(SystemExit) as exc:
         main([*base, "--force", "--strict"])
     assert exc.value.code == 2
-    assert "broken.mcap" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "broken.mcap" in err  # listed first, then the one line of every --strict (errors.PartialFailure)
+    assert f"{out}: 1 of 10 recording(s) failed (--strict)" in " ".join(err.split())
 
 
 def test_cli_help_has_an_example() -> None:

@@ -20,11 +20,13 @@ from sa_cli.commands._common import (
     VerboseOpt,
     WorkersOpt,
     bar_hidden,
+    check_strict,
     clean,
     echo,
     err_console,
     executor_option,
     info,
+    load_options,
     print_result,
     set_verbosity,
     warn,
@@ -98,8 +100,8 @@ def fit_beta(
     with bar:
         result = run_fit_beta(
             logs, out, cfg=cfg, rcfg=rcfg, subjects=subject, compare=compare, workers=workers, executor=ex,
-            topic_map=topic_map, goals_path=goals, true_goal=true_goal, strict=False, force=force,
-            config_path=config, cache_dir=cache,
+            load=load_options(topic_map, rate=None, cache=cache, goals=goals), true_goal=true_goal, strict=False,
+            force=force, config_path=config,
             on_read=on_read, on_progress=on_fit,
         )
     for path, msg in result.failures:
@@ -130,7 +132,4 @@ def fit_beta(
                 f"log-loss {rec['mean_own']:.4f} vs {rec['mean_other']:.4f}; {rec['test']}: "
                 f"t({rec['df']:.0f}) = {rec['t']:.3g}, p = {rec['p']:.3g}"
             )
-    if strict and result.failures:
-        from sa_cli.pipelines.fit_beta import FitBetaFailed
-
-        raise FitBetaFailed(f"{len(result.failures)} recording(s) failed", result.failures[0][0])
+    check_strict(strict, result.failures, result.recordings, "recording(s)", result.outputs["betas"])

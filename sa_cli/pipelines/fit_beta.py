@@ -38,7 +38,7 @@ from sa_cli.errors import ConfigError, LogFormatError, PartialFailure, SchemaErr
 from sa_cli.outputs import build_manifest, check_writable, write_json, write_table
 from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
 from sa_cli.pipelines.replay import true_goal_from_final
-from sa_cli.replay.load import load_many
+from sa_cli.replay.load import LoadOptions, load_many
 from sa_cli.replay.reader import expand_paths
 from sa_cli.replay.trial import Trial
 from sa_cli.stats.paired import PairedTest, paired_test
@@ -113,6 +113,7 @@ class FitBetaResult:
         skipped: (subject, reason) of subjects reported and skipped.
         failures: (path, message) of recordings that could not be read.
         outputs: name → path of the files written.
+        recordings: how many recordings `run_fit_beta` was given (after expanding directories).
     """
 
     betas: pd.DataFrame
@@ -123,6 +124,7 @@ class FitBetaResult:
     skipped: list[tuple[str, str]]
     failures: list[tuple[str, str]] = field(default_factory=list)
     outputs: dict[str, Path] = field(default_factory=dict)
+    recordings: int = 0
 
     def summary(self) -> dict[str, Any]:
         """A JSON-able summary (what ``--json`` prints)."""
@@ -358,14 +360,11 @@ def run_fit_beta(
     compare: bool = False,
     workers: int = 1,
     executor: ExecutorConfig | None = None,
-    topic_map: str = "auto",
-    goals_path: str | Path | None = None,
+    load: LoadOptions | None = None,
     true_goal: str = "recorded",
     strict: bool = False,
     force: bool = False,
     config_path: str | Path | None = None,
-    cache_dir: str | Path | None = None,
-    use_cache: bool = True,
     on_read: Callable[[int, int], None] | None = None,
     on_progress: ProgressFn | None = None,
 ) -> FitBetaResult:
@@ -379,14 +378,13 @@ def run_fit_beta(
         compare: also write ``<stem>_compare.csv`` and run the paired test.
         workers: processes for the fit.
         executor: where to fit instead (`sa_cli.parallel`).
-        topic_map: topic map name or file for foreign recordings.
-        goals_path: goals TOML replacing the recordings' goals (as `sa infer replay --goals`).
+        load: how recordings are read (`LoadOptions`: topic map, goals TOML replacing the recordings' goals
+            as `sa infer replay --goals`, decode cache); its rate, when None or 0, is the rate of `cfg`.
         true_goal: ``recorded`` or ``final`` (unlabelled steps get the goal nearest the trial's end, as
             `sa infer replay --true-goal`).
         strict: raise `FitBetaFailed` (after writing) when any recording could not be read.
         force: overwrite existing outputs.
         config_path: the config file used (recorded in the manifest).
-        cache_dir / use_cache: decode cache settings of the reader.
         on_read: ``on_read(done, total)`` per recording read.
         on_progress: ``on_progress(done, total)`` during the fit.
 
@@ -402,6 +400,9 @@ def run_fit_beta(
     rcfg = rcfg or RationalityConfig()
     if true_goal not in ("recorded", "final"):
         raise ConfigError(f"true_goal must be 'recorded' or 'final', got {true_goal!r}")
+    load = load or LoadOptions(rate=None)
+    load = load.replace(rate=load.rate or cfg.rate)
+    goals_path = load.goals
     if goals_path is not None and not Path(goals_path).is_file():
         raise ConfigError("goals file not found", goals_path)
     targets = output_paths(out, compare)
@@ -413,8 +414,7 @@ def run_fit_beta(
     trials: list[Trial] = []
     failures: list[tuple[str, str]] = []
     for i, f in enumerate(files):
-        got, bad = load_many([f], topic_map=topic_map, rate=cfg.rate, cache_dir=cache_dir, use_cache=use_cache,
-                             goals=goals_path)
+        got, bad = load_many([f], load)
         if true_goal == "final":
             got = [true_goal_from_final(tr) for tr in got]
         trials.extend(got)
@@ -438,6 +438,5 @@ def run_fit_beta(
     })
     write_json(targets["manifest"], manifest, force=True)
     if failures and strict:
-        path, message = failures[0]
-        raise FitBetaFailed(f"{message} ({len(failures)} recording(s) failed; outputs written; --strict)", path)
-    return dataclasses.replace(result, failures=failures, outputs=targets)
+        raise FitBetaFailed.of(len(failures), len(files), "recording(s)", targets["betas"])
+    return dataclasses.replace(result, failures=failures, outputs=targets, recordings=len(files))
