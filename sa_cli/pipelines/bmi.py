@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -15,7 +15,7 @@ from scipy import stats
 from sa_cli.algorithms import bmi
 from sa_cli.errors import SchemaError
 from sa_cli.outputs import check_writable, run_directory, write_json, write_manifest, write_table
-from sa_cli.parallel import ExecutorConfig, map_ordered
+from sa_cli.parallel import ExecutorConfig, Progress, map_ordered
 from sa_cli.replay import expand_paths, load_many, load_trials, write_trials
 from sa_cli.replay.trial import Trial
 from sa_cli.report import bmi as bmi_report
@@ -41,7 +41,7 @@ def simulate_bmi_study(
     workers: int = 1,
     force: bool = False,
     cfg: bmi.BmiConfig | None = None,
-    on_progress: Callable[[int], None] | None = None,
+    on_progress: Progress | None = None,
     switch_timing: str | None = None,
     executor: ExecutorConfig | None = None,
 ) -> dict[str, Any]:
@@ -223,7 +223,7 @@ def analyze_bmi(
     rate: float = BMI_RATE_HZ,
     force: bool = False,
     figures: bool = True,
-    on_progress: Callable[[int], None] | None = None,
+    on_progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Analyse BMI recordings: per-trial table, per-participant means, group comparison, figures 7.7/7.8.
 

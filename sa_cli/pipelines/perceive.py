@@ -41,12 +41,9 @@ from sa_cli.outputs import (
     write_manifest,
     write_table,
 )
-from sa_cli.parallel import ExecutorConfig, map_ordered
+from sa_cli.parallel import ExecutorConfig, Progress, map_ordered
 from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec, read_cloud
 from sa_cli.sim import scenes as sc
-
-Progress = Callable[[int], None] | None
-
 
 # --------------------------------------------------------------------------------------------
 # reading
@@ -110,7 +107,7 @@ def segmentation_record(cloud: Cloud, seg: Segmentation) -> dict[str, Any]:
 
 def segment_clouds(
     specs: Sequence[str | Path], cfg: SegmentConfig, *, units: str = "auto", topic: str | None = None,
-    index: int | None = None, time: float | None = None, on_progress: Progress = None,
+    index: int | None = None, time: float | None = None, on_progress: Progress | None = None,
     ex: ExecutorConfig | None = None,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
     """Segment each cloud; bad clouds are listed, not fatal.
@@ -193,7 +190,7 @@ def ground_record(est: GroundEstimate) -> dict[str, Any]:
 
 def dock_clouds(
     specs: Sequence[str | Path], cfg: DockingConfig, *, units: str = "auto", topic: str | None = None,
-    index: int | None = None, time: float | None = None, on_progress: Progress = None,
+    index: int | None = None, time: float | None = None, on_progress: Progress | None = None,
     use_transform: bool = True, ground_from_cloud: bool = False, ex: ExecutorConfig | None = None,
     keep_raw: bool = True,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]], list[tuple[Cloud, DockingResult]]]:
@@ -410,7 +407,7 @@ class ScenesResult:
 
 
 def generate_scenes(out: str | Path, kind: str, n: int, seed: int, *, force: bool = False,
-                    views: Sequence[int] = (0, 45, -45), on_progress: Progress = None) -> ScenesResult:
+                    views: Sequence[int] = (0, 45, -45), on_progress: Progress | None = None) -> ScenesResult:
     """Render `n` ground-truth scenes into `out` (NPZ clouds + JSON truth per cloud + manifest).
 
     Docking: ``scene_NNNN_v+00.npz`` (level camera frame) and ``.json`` (true locations in that
@@ -440,7 +437,7 @@ def generate_scenes(out: str | Path, kind: str, n: int, seed: int, *, force: boo
 
 
 def _render_scenes(run: Path, res: ScenesResult, kind: str, n: int, seed: int, cfg: DockingConfig,
-                   views: Sequence[int], on_progress: Progress) -> None:
+                   views: Sequence[int], on_progress: Progress | None) -> None:
     """Render the scenes of `generate_scenes` into `run` (its temporary folder); `res` lists the final paths."""
     def _write(stem: str, rendered: dict, truth: dict) -> None:
         with atomic_path(run / f"{stem}.npz", force=True) as tmp:

@@ -9,7 +9,7 @@ against generated ground-truth object scenes and recorded human grasps.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,14 +37,13 @@ from sa_cli.algorithms.perception.segment import SegmentConfig, segment_scene
 from sa_cli.algorithms.perception.surface import estimate_normals
 from sa_cli.errors import CloudError, ConfigError, LogFormatError, SchemaError
 from sa_cli.outputs import to_jsonable, write_json
-from sa_cli.parallel import ExecutorConfig, map_ordered
+from sa_cli.parallel import ExecutorConfig, Progress, map_ordered
 from sa_cli.pipelines.perceive import cloud_info, load_cloud
 from sa_cli.replay.clouds import cloud_pose_from_tf, is_recording, parse_cloud_spec
 from sa_cli.sim.scenes import make_object_scene, render_object_scene
 
 FORMAT = "sa-grasps/1"
 
-Progress = Callable[[int], None] | None
 SceneItem = tuple[int, dict[str, Any], np.ndarray, np.ndarray]
 
 __all__ = [
@@ -202,7 +201,7 @@ def grasp_clouds(
     *,
     base_from_sensor: np.ndarray | None = None,
     base_frame: str | None = None,
-    on_progress: Progress = None,
+    on_progress: Progress | None = None,
     ex: ExecutorConfig | None = None,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
     """`cloud_record` over many clouds, continuing past bad ones.
@@ -345,7 +344,9 @@ TRUE_CLASS = {"box": "box", "sphere": "sphere", "cylinder_upright": "cylinder", 
               "hollow_cylinder": "cylinder", "mug": "cylinder"}
 
 
-def _scene_objects(n: int, seed: int, on_progress: Progress = None, visibility: bool = True) -> Iterator[SceneItem]:
+def _scene_objects(
+    n: int, seed: int, on_progress: Progress | None = None, visibility: bool = True
+) -> Iterator[SceneItem]:
     """Render generated object scenes one at a time; yield (index, scene, xyz (N, 3), labels (N,)).
 
     Uses `sa_cli.sim.scenes` (the same scenes as `sa perceive scenes OUT --kind objects --n N --seed S`);
@@ -362,7 +363,7 @@ def _scene_objects(n: int, seed: int, on_progress: Progress = None, visibility: 
             on_progress(1)
 
 
-def _dir_objects(scene_dir: Path, on_progress: Progress = None) -> Iterator[SceneItem]:
+def _dir_objects(scene_dir: Path, on_progress: Progress | None = None) -> Iterator[SceneItem]:
     """Yield (index, scene, xyz, labels) from a `sa perceive scenes --kind objects` directory."""
     clouds = sorted(scene_dir.glob("objects_*.npz"))
     if not clouds:
@@ -383,7 +384,7 @@ def _dir_objects(scene_dir: Path, on_progress: Progress = None) -> Iterator[Scen
 
 def train_mlp(
     n_scenes: int = 40, seed: int = 1001, cfg: PrimitiveConfig | None = None, mlp_seed: int = 0,
-    on_progress: Progress = None,
+    on_progress: Progress | None = None,
 ) -> tuple[MlpModel, int]:
     """Train the primitive MLP on generated object scenes (objects cut out by their ground-truth labels).
 
@@ -527,7 +528,7 @@ def score_object_scenes(
     scene_dir: str | Path | None = None,
     cfg: GraspDetectionConfig | None = None,
     mlp: MlpModel | None = None,
-    on_progress: Progress = None,
+    on_progress: Progress | None = None,
 ) -> ScoreResult:
     """Run grasp detection on object scenes and score primitives (both classifiers) and grasp sets.
 

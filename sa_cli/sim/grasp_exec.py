@@ -27,6 +27,7 @@ import numpy as np
 
 from sa_cli.algorithms.rotations import quat_from_matrix, quat_from_yaw, quat_multiply, quat_to_matrix
 from sa_cli.errors import ConfigError, SchemaError, SimulationError
+from sa_cli.parallel import Progress
 from sa_cli.sim.arm import Arm, BulletClient, arm_spec, connect, p
 
 PRIMITIVES = ("cylinder", "box", "sphere")
@@ -445,7 +446,7 @@ def run_grasp_trials(
     cfg: GraspConfig,
     n_trials: int,
     seed: int = 0,
-    on_progress: Callable[[int], Any] | None = None,
+    on_progress: Progress | None = None,
 ) -> list[GraspTrialResult]:
     """Run `n_trials` seeded trials of every grasp (trial seeds spawned from `seed`).
 

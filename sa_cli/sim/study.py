@@ -25,7 +25,7 @@ import dataclasses
 import datetime as _dt
 import math
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,7 +43,7 @@ from sa_cli.config import from_dict, load_toml, merge
 from sa_cli.data import IntArray
 from sa_cli.errors import ConfigError, SaError, SimulationError
 from sa_cli.outputs import check_writable, run_directory, write_manifest, write_table, write_text
-from sa_cli.parallel import ExecutorConfig, map_ordered, resolve
+from sa_cli.parallel import ExecutorConfig, Progress, map_ordered, resolve
 from sa_cli.replay import write_trials
 from sa_cli.replay.trial import GROUPS, INTERFACES, HumanPrediction, Trial, TrialInfo
 from sa_cli.safe_names import safe_component
@@ -782,7 +782,7 @@ def simulate_study(
     workers: int | None = None,
     executor: ExecutorConfig | None = None,
     force: bool = False,
-    on_progress: Callable[[int], None] | None = None,
+    on_progress: Progress | None = None,
 ) -> StudyResult:
     """Simulate a whole study and write it to `out` (DESIGN §6).
 
