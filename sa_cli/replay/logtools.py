@@ -16,7 +16,7 @@ from sa_cli.errors import ConfigError, LogFormatError, SaError
 from sa_cli.outputs import atomic_path, atomic_paths, check_writable, write_table
 from sa_cli.parallel import ExecutorConfig, Progress
 from sa_cli.replay import bag2csv
-from sa_cli.replay.load import load_many, load_trials
+from sa_cli.replay.load import AUTO, LoadOptions, load_many, load_trials
 from sa_cli.replay.mcap_io import OutTopic, write_mcap
 from sa_cli.replay.msgs import convert_obj
 from sa_cli.replay.reader import TypeResolver, detect_format, expand_paths, open_recording, topic_info
@@ -475,21 +475,24 @@ class ExportResult:
 def export(
     paths: Sequence[str | Path],
     out: str | Path,
+    options: LoadOptions | None = None,
     *,
-    topic_map: str = "auto",
-    rate: float = 10.0,
-    goals: str | Path | None = None,
     force: bool = False,
-    cache_dir: str | Path | None = None,
-    use_cache: bool = True,
     on_progress: Progress | None = None,
-    command_timeout: float = 0.5,
     workers: int = 1,
     executor: ExecutorConfig | None = None,
 ) -> ExportResult:
     """Export recordings to a steps table and a goals table (Parquet or CSV by the suffix of `out`).
 
     Bad recordings are skipped and listed in the result; the tables hold the good ones.
+
+    Args:
+        paths: recordings or directories of recordings.
+        out: the steps table (``.parquet`` or ``.csv``); the goals table is written beside it (`goals_path`).
+        options: how recordings are read (`LoadOptions`: topic map, rate, goals, command timeout, decode cache).
+        force: overwrite existing outputs.
+        on_progress: called with 1 after each recording.
+        workers / executor: where recordings are read (`load_many`).
 
     Raises:
         ConfigError: unsupported output suffix, or no recordings given.
@@ -506,19 +509,15 @@ def export(
     files = expand_paths(list(paths))
     if not files:
         raise ConfigError("no recordings given (files or folders holding .mcap/.bag/ROS2 bags)")
-    if topic_map != "auto":
-        load_topic_map(topic_map)  # fail early on a bad map (auto: resolved per recording)
+    options = options or LoadOptions()
+    if not (isinstance(options.topic_map, str) and options.topic_map == AUTO):
+        load_topic_map(options.topic_map)  # fail early on a bad map (auto: resolved per recording)
     notes: list[str] = []
     trials, failures = load_many(
         files,
-        topic_map=topic_map,
-        rate=rate,
-        goals=goals,
-        cache_dir=cache_dir,
-        use_cache=use_cache,
+        options,
         on_progress=on_progress,
         on_warning=notes.append,
-        command_timeout=command_timeout,
         workers=workers,
         executor=executor,
     )
