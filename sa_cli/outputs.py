@@ -14,10 +14,13 @@ import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sa_cli import __version__
 from sa_cli.errors import IncompleteRunError, OutputExistsError, SaError, SchemaError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 PARQUET_SUFFIXES = (".parquet", ".pq")
 
@@ -148,28 +151,41 @@ def write_table(df: Any, path: str | Path, force: bool = False) -> Path:
 
 
 def read_table(path: str | Path, *, error: type[SaError] = SchemaError, what: str = "table",
-               **csv_options: Any) -> Any:
+               missing: str = "", columns: Sequence[str] = (), **csv_options: Any) -> pd.DataFrame:
     """Read a table written by `write_table` (or by the user) into a pandas DataFrame, by the suffix of `path`.
 
     ``.parquet``/``.pq`` is Parquet, ``.tsv`` tab-separated, anything else CSV; `csv_options` go to
     `pandas.read_csv` (``dtype=``, ``keep_default_na=``, ``skiprows=``).
 
+    Args:
+        missing: the message when the file does not exist (a hint where it comes from); default
+            ``cannot read <what>: file not found``.
+        columns: columns the table must have.
+
     Raises:
         `error` (SchemaError by default), one line naming the file, ``cannot read <what>: <why>``: the
-        file is not there (``file not found``), is a folder, or the reader's first line.
+        file is not there (``file not found``, or `missing`), is a folder, or the reader's first line;
+        ``missing column(s): a, b`` when it lacks some of `columns`.
     """
     import pandas as pd
 
     path = Path(path)
+    if not path.exists():
+        raise error(missing or f"cannot read {what}: file not found", path)
     if not path.is_file():
-        raise error(f"cannot read {what}: {'file not found' if not path.exists() else 'a folder, not a file'}", path)
+        raise error(f"cannot read {what}: a folder, not a file", path)
     try:
         if path.suffix in PARQUET_SUFFIXES:
-            return pd.read_parquet(path)
-        return pd.read_csv(path, **({"sep": "\t"} if path.suffix == ".tsv" else {}), **csv_options)
+            df = pd.read_parquet(path)
+        else:
+            df = pd.read_csv(path, **({"sep": "\t"} if path.suffix == ".tsv" else {}), **csv_options)
     except Exception as exc:  # pandas' and pyarrow's errors for a damaged or foreign file
         text = str(exc).strip()
         raise error(f"cannot read {what}: {text.splitlines()[0] if text else type(exc).__name__}", path) from None
+    absent = [c for c in columns if c not in df.columns]
+    if absent:
+        raise error(f"missing column(s): {', '.join(absent)}", path)
+    return df
 
 
 def to_jsonable(obj: Any) -> Any:

@@ -79,6 +79,17 @@ def test_read_table_errors_are_one_line_naming_the_file(tmp_path: Path) -> None:
     assert bad.value.message.startswith("cannot read trials.windows: ") and "\n" not in bad.value.message
 
 
+def test_read_table_missing_hint_and_required_columns(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as missing:
+        read_table(tmp_path / "betas.csv", error=ConfigError, missing="betas file not found")
+    assert missing.value.message == "betas file not found"
+    (tmp_path / "t.csv").write_text("subject,beta\nS01,0.5\n")
+    with pytest.raises(SchemaError) as lacking:
+        read_table(tmp_path / "t.csv", columns=["subject", "interface", "beta", "group"])
+    assert lacking.value.message == "missing column(s): interface, group"
+    assert read_table(tmp_path / "t.csv", columns=["beta", "subject"])["beta"].tolist() == [0.5]
+
+
 def test_partial_failure_contract() -> None:
     err = PartialFailure.of(3, 100, "recording(s)", "run")
     assert str(err) == "run: 3 of 100 recording(s) failed (--strict)" and err.exit_code == 2

@@ -41,11 +41,13 @@ from sa_cli.outputs import (
     atomic_path,
     check_writable,
     incomplete_studies,
+    read_table,
     run_directory,
     write_json,
     write_manifest,
     write_table,
 )
+from sa_cli.parallel import Progress
 from sa_cli.pipelines.confusion import confusion_for, read_confusion
 from sa_cli.replay import expand_paths, load_many
 from sa_cli.replay.load import LoadOptions, maps_used
@@ -108,12 +110,7 @@ def read_betas(path: str | Path) -> pd.DataFrame:
         ConfigError: unreadable file or missing columns.
     """
     path = Path(path)
-    try:
-        df = pd.read_csv(path, dtype={"subject": str})
-    except FileNotFoundError:
-        raise ConfigError("betas file not found", path) from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read betas table: {exc}", path) from None
+    df = read_table(path, error=ConfigError, what="betas table", missing="betas file not found", dtype={"subject": str})
     missing = {"subject", "beta"} - set(df.columns)
     if missing:
         raise ConfigError(f"betas table lacks column(s) {', '.join(sorted(missing))}", path)
@@ -367,7 +364,7 @@ def replay_trials(
     cfg: InferenceConfig,
     methods: Sequence[str] | None = None,
     betas: np.ndarray | None = None,
-    on_progress: Callable[[int], Any] | None = None,
+    on_progress: Progress | None = None,
     confusion: np.ndarray | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, MethodResult], TrialBatch]:
     """Run `methods` over in-memory trials (no I/O): beliefs and predictions tables, raw results, batch.
@@ -439,7 +436,7 @@ def replay_tables(
     cfg: InferenceConfig,
     methods: Sequence[str] | None = None,
     betas: np.ndarray | None = None,
-    on_progress: Callable[[int], Any] | None = None,
+    on_progress: Progress | None = None,
     confusion: np.ndarray | None = None,
     min_bucket: int = 32,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -456,7 +453,7 @@ def _replay_columns(
     cfg: InferenceConfig,
     methods: Sequence[str],
     betas: np.ndarray | None,
-    on_progress: Callable[[int], Any] | None,
+    on_progress: Progress | None,
     confusion: np.ndarray | None,
     min_bucket: int = 32,
     threads: int = 2,
@@ -526,7 +523,7 @@ def replay(
     use_cache: bool = True,
     config_path: str | Path | None = None,
     true_goal: str = "recorded",
-    on_progress: Callable[[int], Any] | None = None,
+    on_progress: Progress | None = None,
     on_total: Callable[[int], Any] | None = None,
     workers: int = 1,
     executor: Any = None,
@@ -646,7 +643,7 @@ def write_run(
     methods: Sequence[str] | None,
     betas: np.ndarray,
     inputs: Sequence[str | Path],
-    on_progress: Callable[[int], object] | None = None,
+    on_progress: Progress | None = None,
     seed: int | None = None,
     extra: dict[str, Any] | None = None,
     confusion: np.ndarray | None = None,

@@ -9,7 +9,7 @@ each marked reproduced or not with the test and p-value that decided it.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,8 +19,8 @@ import pandas as pd
 from sa_cli.algorithms.inference import METHODS, InferenceConfig
 from sa_cli.config import StatsConfig, build_config
 from sa_cli.data import CONFIDENCE_THRESHOLD
-from sa_cli.errors import SaError, SchemaError, StatsError
-from sa_cli.outputs import check_writable, require_complete, write_json, write_table
+from sa_cli.errors import SaError, StatsError
+from sa_cli.outputs import check_writable, read_table, require_complete, write_json, write_table
 from sa_cli.pipelines.findings import ALPHA, CLAIMS, FINDING_COLUMNS, check_findings, omnibus_p
 from sa_cli.pipelines.fit_beta import compare_test
 from sa_cli.replay.load import load_trials
@@ -61,19 +61,6 @@ class SummaryResult:
     tables: dict[str, Path] = field(default_factory=dict)
     findings: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=FINDING_COLUMNS))
     failures: list[str] = field(default_factory=list)
-
-
-def _read_csv(path: Path, required: Sequence[str]) -> pd.DataFrame:
-    try:
-        df = pd.read_csv(path)
-    except FileNotFoundError:
-        raise SchemaError("file not found", path) from None
-    except Exception as exc:
-        raise SchemaError(f"not a readable CSV table: {exc}", path) from None
-    missing = [c for c in required if c not in df.columns]
-    if missing:
-        raise SchemaError(f"missing column(s): {', '.join(missing)}", path)
-    return df
 
 
 def _pick(explicit: str | Path | None, *candidates: Path) -> Path | None:
@@ -184,7 +171,7 @@ def summarize_run(
         res.failures.append(f"assistance statistics skipped — {assistance_reason}")
     lk = None
     if likert_path is not None:
-        lk = _read_csv(likert_path, ["subject", "assistance", "question", "answer"])
+        lk = read_table(likert_path, what="the Likert answers", columns=["subject", "assistance", "question", "answer"])
         lk["subject"] = lk["subject"].astype(str)
         lk["assistance"] = assistance_label(lk.get("stage", pd.Series("", index=lk.index)), lk["assistance"])
         metrics["likert_summary"] = likert_summary(lk, by=["question", "assistance"])
@@ -199,7 +186,7 @@ def summarize_run(
     bt = bc = ct = None
     compare_reason = "no betas_compare.csv (sa fit-beta --compare)"
     if betas_path is not None:
-        bt = _read_csv(betas_path, ["subject", "interface", "beta"])
+        bt = read_table(betas_path, what="the betas table", columns=["subject", "interface", "beta"])
         if bt["interface"].nunique() == 2:
             try:
                 stats["beta_interface_welch"] = welch_ttest(bt, "beta", "interface")
@@ -208,7 +195,7 @@ def summarize_run(
             except StatsError as exc:
                 res.failures.append(f"β between interfaces: {exc.message}")
     if compare_path is not None and compare_path.exists():
-        bc = _read_csv(compare_path, ["subject"])
+        bc = read_table(compare_path, what="the betas comparison", columns=["subject"])
         try:
             ct = compare_test(bc, *_own_other_columns(bc))
             stats["beta_compare_ttest"] = ct
@@ -287,10 +274,7 @@ def _read_human(run: Path) -> pd.DataFrame | None:
     """RUN/metrics/human_inference (observers' predictions, written by `sa infer replay`), if any."""
     for path in (run / "metrics" / "human_inference.parquet", run / "metrics" / "human_inference.csv"):
         if path.exists():
-            try:
-                return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
-            except Exception as exc:  # pyarrow and pandas raise several kinds
-                raise SchemaError(f"not a readable table: {exc}", path) from None
+            return read_table(path, what="the observers' predictions")
     return None
 
 

@@ -24,7 +24,7 @@ import pandas as pd
 
 from sa_cli.data import FloatArray, IntArray, Trial
 from sa_cli.errors import SchemaError
-from sa_cli.outputs import atomic_path, write_table
+from sa_cli.outputs import atomic_path, read_table, write_table
 
 EXAMPLES_DIR = "examples"
 INPUTS_DIR = "inputs"
@@ -132,10 +132,7 @@ def read_example(run: str | Path, trial_id: str) -> ExampleTrial | None:
         path = folder / f"{name}.parquet"
         if not path.is_file():
             return None
-        try:
-            df = pd.read_parquet(path)
-        except Exception as exc:  # pyarrow raises several kinds
-            raise SchemaError(f"not a readable Parquet table: {exc}", path) from None
+        df = read_table(path, what="example table")
         tables[name] = df[df["trial_id"].astype(str) == str(trial_id)]
     steps = tables["trajectories"].sort_values("step", kind="mergesort")
     if steps.empty:

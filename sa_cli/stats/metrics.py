@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from sa_cli.data import CONFIDENCE_THRESHOLD, BoolArray, FloatArray, IntArray, StrArray, Trial, TrialEvent
-from sa_cli.errors import SchemaError
+from sa_cli.outputs import read_table
 from sa_cli.stats.cells import aggregate_by
 
 #: Number of fraction-observed bins (choice).
@@ -168,16 +168,8 @@ def inference_mask(stage: pd.Series, inference_stages: Sequence[str] = ("teleop"
 
 
 def _read(path: Path, columns: Sequence[str]) -> pd.DataFrame:
-    if not path.exists():
-        raise SchemaError("missing (is this a run directory of `sa infer replay`?)", path)
-    try:
-        df = pd.read_parquet(path)
-    except Exception as exc:  # pyarrow raises several kinds
-        raise SchemaError(f"not a readable Parquet table: {exc}", path) from None
-    missing = [c for c in columns if c not in df.columns]
-    if missing:
-        raise SchemaError(f"missing column(s): {', '.join(missing)}", path)
-    return df
+    return read_table(path, what="Parquet table", missing="missing (is this a run directory of `sa infer replay`?)",
+                      columns=columns)
 
 
 def load_run(run_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame]:
