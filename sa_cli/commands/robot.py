@@ -22,6 +22,7 @@ from sa_cli.commands._common import (
     check_strict,
     executor_option,
     info,
+    load_options,
     print_json,
     print_records,
     print_result,
@@ -93,7 +94,7 @@ def replay_cmd(
         out_dir = Path("robot_replay")
     bar, advance = progress_callback("Replaying", len(logs))
     with bar:
-        summaries, failures = replay_logs(logs, out_dir=out_dir, topic_map=topic_map, frames_dir=frames,
+        summaries, failures = replay_logs(logs, out_dir=out_dir, load=load_options(topic_map), frames_dir=frames,
                                           every=every, cfg=cfg, scene_path=scene, force=force, on_progress=advance,
                                           ex=ex)
     if not summaries and len(failures) == 1:  # one recording, unreadable: its error, one line
@@ -208,8 +209,8 @@ def counterfactual_cmd(
 
     set_verbosity(quiet, verbose)
     cfg = build_config(CounterfactualConfig, path=config, overrides=list(set_ or []))
-    summary = run_counterfactual_logs(logs, method=method, betas_path=betas, topic_map=topic_map, stage=stage,
-                                      cfg=cfg, out_dir=out, force=force)
+    summary = run_counterfactual_logs(logs, method=method, betas_path=betas, load=load_options(topic_map),
+                                      stage=stage, cfg=cfg, out_dir=out, force=force)
     for w in summary["warnings"]:
         warn(w)
     for path, msg in summary["failures"]:

@@ -21,7 +21,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -44,6 +44,9 @@ from sa_cli.sim.arm import ARMS, Arm, add_marker, arm_spec, connect
 from sa_cli.sim.arm import p as pb
 from sa_cli.sim.counterfactual import CounterfactualConfig, run_counterfactual, summarize_counterfactual
 from sa_cli.sim.grasp_exec import Grasp, GraspConfig, GraspWorld, SceneObject, run_grasp_trials, summarize_grasps
+
+if TYPE_CHECKING:
+    from sa_cli.replay.load import LoadOptions
 
 
 @dataclass(frozen=True)
@@ -302,7 +305,7 @@ def replay_log(
     path: str | Path,
     *,
     out_dir: str | Path | None = None,
-    topic_map: str = "auto",
+    load: LoadOptions | None = None,
     frames_dir: str | Path | None = None,
     every: int = 1,
     cfg: RobotReplayConfig | None = None,
@@ -315,7 +318,7 @@ def replay_log(
     Args:
         path: the recording.
         out_dir: output directory (nothing written when None).
-        topic_map: topic map of the recording (`sa`, `kinova`, or a TOML file).
+        load: how the recording is read (`LoadOptions`: its topic map, `sa`, `kinova`, a TOML file or auto).
         frames_dir: PNG frames here (default `out_dir/frames` when `every` frames are wanted).
         every: frame interval in steps.
         cfg: replay options.
@@ -330,15 +333,16 @@ def replay_log(
         LogFormatError / SchemaError: unreadable recording; OutputExistsError: outputs exist.
     """
     # the recording readers (pandas, pyarrow, rosbags: +0.3 s measured), which `sa robot grasps` never needs
-    from sa_cli.replay import load_trials
+    from sa_cli.replay import LoadOptions, load_trials
 
+    load = load or LoadOptions()
     cfg = cfg or RobotReplayConfig()
     cfg.validate()
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         check_writable(out / "summary.json", force)
         check_writable(out / "steps.csv", force)
-    trials = load_trials(path, topic_map=topic_map)
+    trials = load_trials(path, load)
     if not trials:
         raise SchemaError("no trials in the recording", path)
     scene = read_json(scene_path) if scene_path is not None else None
@@ -354,8 +358,15 @@ def replay_log(
     if out is not None:
         write_table(steps, out / "steps.csv", force=force)
         write_json(out / "summary.json", result, force=force)
-        write_manifest(out, [path], {"robot": asdict(cfg), "topic_map": topic_map, "every": every})
+        write_manifest(out, [path], {"robot": asdict(cfg), "topic_map": _map_label(load), "every": every})
     return result
+
+
+def _map_label(load: LoadOptions) -> str:
+    """The topic map as run manifests record it (its name for a parsed `TopicMap`, else as given)."""
+    from sa_cli.replay.topics import TopicMap
+
+    return load.topic_map.name if isinstance(load.topic_map, TopicMap) else str(load.topic_map)
 
 
 def replay_targets(paths: Sequence[str | Path], out_dir: str | Path,
@@ -386,7 +397,7 @@ def replay_logs(
     paths: Sequence[str | Path],
     *,
     out_dir: str | Path,
-    topic_map: str = "auto",
+    load: LoadOptions | None = None,
     frames_dir: str | Path | None = None,
     every: int = 1,
     cfg: RobotReplayConfig | None = None,
@@ -402,6 +413,7 @@ def replay_logs(
     same however they ran, in the order of `paths`.
 
     Args:
+        load: how the recordings are read (`LoadOptions`; default: its defaults, the map detected).
         on_progress: called with 1 per recording.
 
     Returns:
@@ -421,7 +433,7 @@ def replay_logs(
     for out, _ in targets:
         check_writable(out / "summary.json", force)
         check_writable(out / "steps.csv", force)
-    one = partial(_replay_one, topic_map=topic_map, every=every, cfg=cfg, scene_path=scene_path, force=force)
+    one = partial(_replay_one, load=load, every=every, cfg=cfg, scene_path=scene_path, force=force)
     items = [(str(p), str(out), None if fr is None else str(fr)) for p, (out, fr) in zip(paths, targets, strict=True)]
     records, failures = [], []
     for ok, value in map_ordered(one, items, ex, on_done=on_progress):
@@ -432,12 +444,12 @@ def replay_logs(
     return records, failures
 
 
-def _replay_one(item: tuple[str, str, str | None], *, topic_map: str, every: int, cfg: RobotReplayConfig,
+def _replay_one(item: tuple[str, str, str | None], *, load: LoadOptions | None, every: int, cfg: RobotReplayConfig,
                 scene_path: str | Path | None, force: bool) -> tuple[bool, Any]:
     """One recording of `replay_logs`: (True, summary) or (False, (path, message))."""
     path, out, frames = item
     try:
-        return True, replay_log(path, out_dir=out, topic_map=topic_map, frames_dir=frames, every=every, cfg=cfg,
+        return True, replay_log(path, out_dir=out, load=load, frames_dir=frames, every=every, cfg=cfg,
                                 scene_path=scene_path, force=force)
     except SaError as exc:
         return False, (path, exc.message if exc.path == path else str(exc))
@@ -667,7 +679,7 @@ def run_counterfactual_logs(
     *,
     method: str = "rbii2",
     betas_path: str | Path | None = None,
-    topic_map: str = "auto",
+    load: LoadOptions | None = None,
     stage: str | None = None,
     cfg: Any = None,
     out_dir: str | Path | None = None,
@@ -680,7 +692,7 @@ def run_counterfactual_logs(
         paths: recordings or directories of recordings.
         method: arbitration method.
         betas_path: `betas.csv` of `sa fit-beta` (per-subject β for rbii2).
-        topic_map: topic map of the recordings.
+        load: how the recordings are read (`LoadOptions`; default: its defaults, the map detected).
         stage: only trials of this stage (e.g. `teleop`), None = all.
         cfg: `CounterfactualConfig` (its `method` is replaced by `method`).
         out_dir: where to write counterfactual.csv, summary.json, manifest.json.
@@ -697,15 +709,16 @@ def run_counterfactual_logs(
 
     # the recording readers and pyarrow.parquet (+0.4 s measured), which `sa robot grasps` never needs
     from sa_cli.pipelines.replay import betas_for, read_betas
-    from sa_cli.replay import expand_paths, load_many
+    from sa_cli.replay import LoadOptions, expand_paths, load_many
 
+    load = load or LoadOptions()
     cfg = replace(cfg or CounterfactualConfig(), method=method)
     cfg.validate()
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         check_writable(out, force)  # refuse before reading; run_directory checks again before publishing
     files = expand_paths(list(paths))
-    trials, failures = load_many(files, topic_map=topic_map)
+    trials, failures = load_many(files, load)
     if stage is not None:
         trials = [t for t in trials if t.info.stage == stage]
     usable = [t for t in trials if t.n_steps >= 2 and (t.true_goal >= 0).any() and t.n_goals > 0]
@@ -726,7 +739,8 @@ def run_counterfactual_logs(
         with run_directory(out, force) as tmp:  # built beside `out`, renamed into place when complete
             write_table(pd.DataFrame(rows), tmp / "counterfactual.csv", force=True)
             write_json(tmp / "summary.json", summary, force=True)
-            write_manifest(tmp, files, {"counterfactual": to_jsonable(cfg), "topic_map": topic_map, "stage": stage})
+            write_manifest(tmp, files, {"counterfactual": to_jsonable(cfg), "topic_map": _map_label(load),
+                                        "stage": stage})
     summary["trials"] = rows
     if strict and failures:
         raise PartialFailure.of(len(failures), len(files), "recording(s)", out)
