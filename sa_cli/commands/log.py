@@ -83,9 +83,10 @@ def info_cmd(
                 "path": str(given),
                 "error": "directory holds no recording (no .mcap, .bag, ROS2 bag directory or bag2csv _<topic>.csv)",
             })
+    options = load_options(topic_map, cache=cache, no_cache=no_cache)
     for path in expand_paths(tuple(logs)):
         try:
-            results.append(recording_info(path, None if topic_map == "auto" else topic_map, cache, not no_cache))
+            results.append(recording_info(path, options))
         except SaError as exc:
             failures.append({"path": str(path), "error": exc.message})
     if json_:

@@ -21,7 +21,7 @@ from sa_cli.replay.mcap_io import OutTopic, write_mcap
 from sa_cli.replay.msgs import convert_obj
 from sa_cli.replay.reader import TypeResolver, detect_format, expand_paths, open_recording, topic_info
 from sa_cli.replay.recording import Recording
-from sa_cli.replay.topics import auto_map, load_topic_map
+from sa_cli.replay.topics import TopicMap, auto_map, load_topic_map
 from sa_cli.replay.trial import Trial
 
 if TYPE_CHECKING:
@@ -38,11 +38,12 @@ FORMATS = ("mcap", "rosbag1", "rosbag2")
 
 def recording_info(
     path: str | Path,
-    topic_map: str | None = None,
-    cache_dir: str | Path | None = None,
-    use_cache: bool = True,
+    options: LoadOptions | None = None,
 ) -> JsonDict:
     """What `sa log info` reports for one recording.
+
+    Its trials are read with `options` (`LoadOptions`); with their topic map ``auto`` (the default) the
+    built-in map that fits the topics, and no trials (no error) when none fits.
 
     Returns:
         dict with path, format, topics (type, count read, declared, rate, first/last time), duration_s,
@@ -93,13 +94,15 @@ def recording_info(
     if csv_topics:
         out["clock"] = _add_csv_columns(path, topics, csv_topics)
     names = [i.topic for i in infos]
-    map_name = topic_map or auto_map(names)
+    options = options or LoadOptions()
+    given = options.topic_map
+    map_name = auto_map(names) if isinstance(given, str) and given in (AUTO, "") else given
     if map_name is not None:
-        out["map"] = str(map_name)
+        out["map"] = map_name.name if isinstance(map_name, TopicMap) else str(map_name)
         try:
             with warnings.catch_warnings(record=True) as more:
                 warnings.simplefilter("always")
-                trials = load_trials(path, topic_map=map_name, cache_dir=cache_dir, use_cache=use_cache)
+                trials = load_trials(path, options.replace(topic_map=map_name))
             caught.extend(more)
             out["trials"] = [trial_summary(t) for t in trials]
             if trials:
