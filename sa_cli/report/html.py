@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 
 from sa_cli.data import CONFIDENCE_THRESHOLD
 from sa_cli.errors import SaError, SchemaError
@@ -25,7 +24,7 @@ from sa_cli.outputs import check_writable, require_complete, write_text
 from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.report import figures as F
 from sa_cli.report.beta_curves import plot_beta_curves
-from sa_cli.report.results import figure_jobs, metric_section, render
+from sa_cli.report.results import FigureJob, FigureTask, figure_jobs, metric_section, render, render_item, render_task
 from sa_cli.report.rundir import has_examples, input_table, own_other_columns, pick_example_ids, read_example
 from sa_cli.stats.metrics import BETA_STAGE, assistance_label, inference_mask
 from sa_cli.study.analysis import analyze_table
@@ -153,10 +152,21 @@ def build_report(
     say("example trials")
     picked = _example_tasks(run, trials, examples)
     example_jobs = [job for _tid, jobs, _note in picked for job in jobs]
-    jobs = [(fig_dir, name, func, args) for name, func, args in [*example_jobs, *tasks]]
+    say("results")
+    plan = results_plan(run, trials, tables["trial_metrics"], fig_dir)
+    jobs: list[FigureTask] = [(fig_dir, name, func, args) for name, func, args in [*example_jobs, *tasks]]
+    # One pool draws every figure, the results section's too. Submitted costliest first (the chapter figures,
+    # then the example trials, then the small results figures) so that two workers finish together; the
+    # results come back in item order whatever the submission order.
+    order = [*range(len(example_jobs), len(jobs)), *range(len(example_jobs)),
+             *range(len(jobs), len(jobs) + len(plan.jobs))]
+    items: list[FigureTask | FigureJob] = [*jobs, *plan.jobs]
     # spawned workers (not forked from a process that may hold threads); one process for a single figure
-    done = map_ordered(_render_job, jobs, ExecutorConfig(kind="process", workers=workers if len(tasks) > 1 else 1),
-                       mp_context=multiprocessing.get_context("spawn"))
+    drawn = map_ordered(render_item, [items[i] for i in order],
+                        ExecutorConfig(kind="process", workers=workers if len(items) > 1 else 1),
+                        mp_context=multiprocessing.get_context("spawn"))
+    by_item = dict(zip(order, drawn, strict=True))
+    done = [by_item[i] for i in range(len(items))]
     example_html = []
     k = 0
     for tid, trial_jobs, note in picked:  # per example trial: its figures, then why one was not drawn
@@ -172,7 +182,7 @@ def build_report(
         if note:
             res.skipped.append(note)
         example_html.append((tid, names))
-    for name, paths, error in done[k:]:  # in task order: deterministic
+    for name, paths, error in done[k:len(jobs)]:  # in task order: deterministic
         if error:
             res.skipped.append(error)
         elif paths:
@@ -181,8 +191,9 @@ def build_report(
     res.findings = stats.get("findings")
     manifest = _manifest(run)
     bmi = _bmi_section(run / "bmi")
-    say("results")
-    results = results_section(run, trials, tables["trial_metrics"], fig_dir, res.figures)
+    for _name, paths, _error in done[len(jobs):]:
+        res.figures += paths
+    results = plan.html()
     write_text(report_path, _html(run, trials, figs, stats, manifest, example_html, res, bmi, results), force=force)
     return res
 
@@ -239,6 +250,44 @@ def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame |
     tests as RUN/stats) and formatted by :mod:`sa_cli.report.results` (as `sa study analyze`'s report). With
     ``fig_dir``, each scenario's within-subject figure (a box per level, every subject's means joined, n under
     each box; the figure of `sa study analyze`) is drawn there as ``results_<factor>_<scenario>.png``."""
+    plan = results_plan(run, trials, trial_table, fig_dir)
+    for job in plan.jobs:
+        paths = render(job)
+        if written is not None:
+            written += paths
+    return plan.html()
+
+
+@dataclass
+class ResultsPlan:
+    """The results section before its figures exist: the analyses (HTML parts, or the arguments of a
+    :func:`~sa_cli.report.results.metric_section` that embeds a figure) and the figure jobs to draw first."""
+
+    parts: list[str | _MetricPart] = field(default_factory=list)
+    jobs: list[FigureJob] = field(default_factory=list)
+
+    def html(self) -> str:
+        """The section's HTML (call once every job's PNG is written: the figures are embedded)."""
+        return "\n".join(p if isinstance(p, str) else metric_section(p.result, p.factor, p.figures, p.unit,
+                                                                     aggregate="mean", posthoc=p.posthoc)
+                         for p in self.parts)
+
+
+@dataclass
+class _MetricPart:
+    """The arguments of one deferred :func:`~sa_cli.report.results.metric_section`."""
+
+    result: object
+    factor: str
+    figures: list[tuple[Path, str]]
+    unit: str
+    posthoc: str
+
+
+def results_plan(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame | None,
+                 fig_dir: Path | None = None) -> ResultsPlan:
+    """:func:`results_section` in two steps: the analyses and figure jobs now, the HTML (``.html()``) once
+    the jobs are drawn (so that `build_report` draws them in its worker processes with the other figures)."""
     summary: dict = {}
     if (run / "stats" / "summary.json").exists():
         try:
@@ -258,12 +307,14 @@ def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame |
     shared["assistance"] = assistance_label(shared["stage"], shared["assistance"])
     sources["assistance"] = shared
     e = html.escape
-    parts = ["<h2 id='results'>Results</h2>",
-             f"<p class='note'>Per scenario: subject means of the trials (n = subjects), the one-factor "
-             f"repeated-measures ANOVA (Greenhouse–Geisser ε; the corrected p applies when Mauchly's test rejects "
-             f"sphericity), Friedman, and {e(tests.posthoc)}-corrected paired t-tests with Wilcoxon signed-rank "
-             f"beside them. Inference trials: stages {e(', '.join(map(str, stages)))} (never {e(beta_stage)}); "
-             "the same aggregation and tests as the tables under Statistics.</p>"]
+    plan = ResultsPlan()
+    parts = plan.parts
+    parts += ["<h2 id='results'>Results</h2>",
+              f"<p class='note'>Per scenario: subject means of the trials (n = subjects), the one-factor "
+              f"repeated-measures ANOVA (Greenhouse–Geisser ε; the corrected p applies when Mauchly's test rejects "
+              f"sphericity), Friedman, and {e(tests.posthoc)}-corrected paired t-tests with Wilcoxon signed-rank "
+              f"beside them. Inference trials: stages {e(', '.join(map(str, stages)))} (never {e(beta_stage)}); "
+              "the same aggregation and tests as the tables under Statistics.</p>"]
     for title, metrics, factor, by, units in RESULT_BLOCKS:
         data = sources.get(factor)
         if data is None or data.empty or data[factor].nunique() < 2:
@@ -289,16 +340,13 @@ def results_section(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame |
                 levels = [str(v) for v in pd.unique(result.cells[factor].astype(str))]
                 job = figure_jobs(result, units, levels, fig_dir, f"results_{'_'.join(metrics)}_{safe}",
                                   formats=("png", "svg"))[0]
-                paths = render(job)
-                if written is not None:
-                    written += paths
+                plan.jobs.append(job)
                 figures.append((job.png, f"{label}: {job.caption}"))
             names = list(result.metrics)
             for m, r in result.metrics.items():
                 r.name = f"{m} — {label}"
-                parts.append(metric_section(r, factor, figures if m == names[-1] else [], units.get(m, ""),
-                                            aggregate="mean", posthoc=tests.posthoc))
-    return "\n".join(parts)
+                parts.append(_MetricPart(r, factor, figures if m == names[-1] else [], units.get(m, ""), tests.posthoc))
+    return plan
 
 
 def _read_csv(path: Path) -> pd.DataFrame | None:
@@ -336,18 +384,11 @@ def _beta_curves_task(run: Path) -> tuple[Callable[..., object], pd.DataFrame, p
 
 def _render(fig_dir: Path, name: str, func: Callable[..., object], args: tuple[object, ...]
             ) -> tuple[str, list[Path], str]:
-    """Build one figure and write its PNG and SVG (runs in a worker process when ``workers`` > 1)."""
-    try:
-        fig = func(*args)
-    except (KeyError, ValueError, IndexError, SaError) as exc:
-        return name, [], f"{name}: {exc}"
-    if fig is None:
-        return name, [], ""
-    assert isinstance(fig, Figure)
-    return name, F.save_figure(fig, fig_dir, name, force=True), ""
+    """Build one figure and write its PNG and SVG (:func:`sa_cli.report.results.render_task`)."""
+    return render_task(fig_dir, name, func, args)
 
 
-def _render_job(job: tuple[Path, str, Callable[..., object], tuple[object, ...]]) -> tuple[str, list[Path], str]:
+def _render_job(job: FigureTask) -> tuple[str, list[Path], str]:
     """:func:`_render` of one ``(fig_dir, name, func, args)`` (the item of `map_ordered`)."""
     return _render(*job)
 

@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from sa_cli.errors import SaError
 from sa_cli.report.figures import save_figure
 
 # ----------------------------------------------------------------------------------------------
@@ -374,6 +375,33 @@ def render(job: FigureJob) -> list[Path]:
     draw: dict[str, Callable[..., Figure]] = {"within": fig_within, "blocks": fig_blocks, "likert": fig_likert}
     fig = draw[job.kind](*job.args)
     return save_figure(fig, job.fig_dir, job.stem, force=True, formats=job.formats)
+
+
+#: One chapter or example figure of `sa report`: ``(fig_dir, name, func, args)``; ``func(*args)`` builds it.
+FigureTask = tuple[Path, str, Callable[..., object], tuple[object, ...]]
+
+
+def render_task(fig_dir: Path, name: str, func: Callable[..., object], args: tuple[object, ...]
+                ) -> tuple[str, list[Path], str]:
+    """Build one figure and write its PNG and SVG: ``(name, paths, "")``, ``(name, [], "")`` when ``func`` drew
+    nothing, or ``(name, [], why)`` when its data did not allow it."""
+    try:
+        fig = func(*args)
+    except (KeyError, ValueError, IndexError, SaError) as exc:
+        return name, [], f"{name}: {exc}"
+    if fig is None:
+        return name, [], ""
+    assert isinstance(fig, Figure)
+    return name, save_figure(fig, fig_dir, name, force=True), ""
+
+
+def render_item(item: FigureTask | FigureJob) -> tuple[str, list[Path], str]:
+    """One figure of `sa report`'s worker pool: a :data:`FigureTask` (:func:`render_task`) or a
+    :class:`FigureJob` (:func:`render`; its errors propagate). Lives here, not in `sa_cli.report.html`, so that a
+    spawned worker imports matplotlib and pandas but not the statistics (scipy) the report's tables need."""
+    if isinstance(item, FigureJob):
+        return item.stem, render(item), ""
+    return render_task(*item)
 
 
 def figure_jobs(results: Any, units: Mapping[str, str], levels: Sequence[str], fig_dir: Path, stem: str,
