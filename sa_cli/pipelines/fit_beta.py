@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +27,7 @@ import pandas as pd
 from sa_cli.algorithms.inference import InferenceConfig
 from sa_cli.algorithms.rationality import (
     BetaFit,
+    ProgressFn,
     RationalityConfig,
     fit_betas,
     leave_one_out_reference,
@@ -52,8 +53,6 @@ COMPARE_COLUMNS = [
     "subject", "group", "interface", "beta", "beta_other", "logloss_own", "logloss_other", "diff",
     "n_trials", "n_steps",
 ]
-
-ProgressFn = Callable[[int, int], None]
 
 #: The one test of own β* vs ¬β* (Fig 6.9), printed by `sa fit-beta` and reported by `sa stats summarize`.
 COMPARE_TEST = "paired t-test (two-sided) of held-out RBII-2 log-loss, own β* vs ¬β*"
@@ -365,7 +364,7 @@ def run_fit_beta(
     strict: bool = False,
     force: bool = False,
     config_path: str | Path | None = None,
-    on_read: Callable[[int, int], None] | None = None,
+    on_read: ProgressFn | None = None,
     on_progress: ProgressFn | None = None,
 ) -> FitBetaResult:
     """Read recordings, fit β* per subject and write ``betas.csv`` (+ curves, compare, manifest).

@@ -16,7 +16,9 @@ LOSS_CLIP = 1e-15
 ``logloss_clip`` when it has one)."""
 
 ProgressFn = Callable[[int, int], None]
-"""``on_progress(done, total)`` in evaluated rows (trial × parameter value)."""
+"""``on_progress(done, total)`` in evaluated rows (trial × parameter value), or recordings read. A second
+convention beside `sa_cli.parallel.Progress` (``f(n)`` per finished unit) because a fit's total grows while it
+runs: the golden-section refinement adds rows as it goes, so the bar is told the new total each time."""
 
 Average = Literal["steps", "trials"]
 Reference = Literal["mean", "geometric_mean", "median"]
