@@ -168,3 +168,20 @@ def test_human_vs_autonomy_shares(reported):
     assert h.loc[0.15, "pct_correct_confident"] == 50 and h.loc[0.15, "pct_uncertain"] == 50
     assert h.loc[0.95, "pct_incorrect_confident"] == 50
     assert set(shares.agent) == {"human", "amnesic", "memory", "rbii1", "rbii2"}
+
+
+def test_report_same_bytes_with_one_or_two_workers(reported, tmp_path):
+    """One pool draws the chapter, example and results-section figures: with 1 or 2 workers (spawned, in any
+    order of completion) every file and report.html are byte-identical, and the results figures are listed."""
+    import hashlib
+
+    run, _res = reported
+    digests = []
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        res = build_report(run, out, workers=workers)
+        assert any(p.stem.startswith("results_") for p in res.figures)
+        assert len({p.name for p in res.figures}) == len(res.figures) == len(list((out / "figures").iterdir()))
+        digests.append({p.relative_to(out).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+                        for p in sorted(out.rglob("*")) if p.is_file()})
+    assert digests[0] == digests[1] and "report.html" in digests[0]
