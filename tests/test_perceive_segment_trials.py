@@ -11,16 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sa_cli.cli import main
-
-
-def _sa(capsys: pytest.CaptureFixture[str], *args: str | Path) -> tuple[int, dict, str]:
-    """Run `sa -q ... --json`; (exit code, the JSON document on stdout, stderr)."""
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as exc:
-        main(["-q", *map(str, args), "--json"])
-    out, err = capsys.readouterr()
-    return int(exc.value.code or 0), json.loads(out) if out.strip() else {}, err
+from tests.test_parallel_perceive_robot import _sa
 
 
 def _tabletop(seed: int) -> np.ndarray:
