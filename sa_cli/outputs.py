@@ -151,7 +151,8 @@ def write_table(df: Any, path: str | Path, force: bool = False) -> Path:
 
 
 def read_table(path: str | Path, *, error: type[SaError] = SchemaError, what: str = "table",
-               missing: str = "", columns: Sequence[str] = (), **csv_options: Any) -> pd.DataFrame:
+               missing: str = "", columns: Sequence[str] = (), allow_empty: bool = False,
+               **csv_options: Any) -> pd.DataFrame:
     """Read a table written by `write_table` (or by the user) into a pandas DataFrame, by the suffix of `path`.
 
     ``.parquet``/``.pq`` is Parquet, ``.tsv`` tab-separated, anything else CSV; `csv_options` go to
@@ -161,6 +162,8 @@ def read_table(path: str | Path, *, error: type[SaError] = SchemaError, what: st
         missing: the message when the file does not exist (a hint where it comes from); default
             ``cannot read <what>: file not found``.
         columns: columns the table must have.
+        allow_empty: a CSV with no columns at all (what `write_table` writes for an empty table) is an empty
+            DataFrame rather than an error.
 
     Raises:
         `error` (SchemaError by default), one line naming the file, ``cannot read <what>: <why>``: the
@@ -179,6 +182,10 @@ def read_table(path: str | Path, *, error: type[SaError] = SchemaError, what: st
             df = pd.read_parquet(path)
         else:
             df = pd.read_csv(path, **({"sep": "\t"} if path.suffix == ".tsv" else {}), **csv_options)
+    except pd.errors.EmptyDataError:
+        if not allow_empty:
+            raise error(f"cannot read {what}: the file holds no table", path) from None
+        df = pd.DataFrame()
     except Exception as exc:  # pandas' and pyarrow's errors for a damaged or foreign file
         text = str(exc).strip()
         raise error(f"cannot read {what}: {text.splitlines()[0] if text else type(exc).__name__}", path) from None

@@ -20,7 +20,7 @@ import pandas as pd
 
 from sa_cli.data import CONFIDENCE_THRESHOLD
 from sa_cli.errors import SaError, SchemaError
-from sa_cli.outputs import check_writable, require_complete, write_text
+from sa_cli.outputs import check_writable, read_table, require_complete, write_text
 from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.report import figures as F
 from sa_cli.report.beta_curves import plot_beta_curves
@@ -58,9 +58,11 @@ class ReportResult:
 
 
 def _read(path: Path) -> pd.DataFrame | None:
+    """An optional table of RUN: None when it is not there or holds no table."""
     if not path.exists():
         return None
-    return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
+    df = read_table(path, what=path.stem, allow_empty=True)
+    return None if df.columns.empty else df
 
 
 def build_report(
@@ -108,11 +110,9 @@ def build_report(
               ("trial_metrics", "binned_metrics", "subject_means", "assistance_means", "human_inference")}
     stats = {}
     for p in sorted(s.glob("*.csv")):
-        try:
-            stats[p.stem] = pd.read_csv(p)
-        except pd.errors.EmptyDataError:
-            continue
-    trials = pd.read_parquet(run / "trials.parquet")
+        if (table := _read(p)) is not None:
+            stats[p.stem] = table
+    trials = read_table(run / "trials.parquet", what="the run's trial table")
     figs: dict[str, str] = {}
     tasks: list[tuple[str, Callable[..., object], tuple]] = []
 
@@ -123,7 +123,7 @@ def build_report(
     binned, sm, am = tables["binned_metrics"], tables["subject_means"], tables["assistance_means"]
     human = tables["human_inference"]
     if human is None and (m / "human_inference.csv").exists():
-        human = pd.read_csv(m / "human_inference.csv")
+        human = _read(m / "human_inference.csv")
     if human is not None and len(human) and binned is not None:
         emit("fig6_5_human_vs_autonomy", F.fig_human_vs_autonomy, F.human_vs_autonomy_shares(human, binned))
     else:
@@ -206,7 +206,7 @@ BMI_FIGURES = {
 
 def _bmi_section(bmi_dir: Path) -> str:
     """HTML of the body-machine-interface analysis when RUN/bmi holds `sa bmi analyze` output, else ''."""
-    people = _read_csv(bmi_dir / "bmi_participants.csv")
+    people = _read(bmi_dir / "bmi_participants.csv")
     if people is None:
         return ""
     e = html.escape
@@ -220,7 +220,7 @@ def _bmi_section(bmi_dir: Path) -> str:
             parts.append(f"<figure id='{name}'><img alt='{e(name)}' src='data:image/png;base64,{_png_b64(png)}'>"
                          f"<figcaption>{e(caption)} (files: bmi/figures/{name}.png, .svg)</figcaption></figure>")
     parts.append("<h3>Per participant</h3>" + _table_html(people))
-    groups = _read_csv(bmi_dir / "bmi_groups.csv")
+    groups = _read(bmi_dir / "bmi_groups.csv")
     if groups is not None and len(groups):
         parts.append("<h3>Group comparison</h3><p class='note'>Test: Welch t-test on participant means.</p>"
                      + _table_html(groups))
@@ -349,17 +349,10 @@ def results_plan(run: Path, trials: pd.DataFrame, trial_table: pd.DataFrame | No
     return plan
 
 
-def _read_csv(path: Path) -> pd.DataFrame | None:
-    try:
-        return pd.read_csv(path) if path.is_file() else None
-    except pd.errors.EmptyDataError:
-        return None
-
-
 def _find_compare(run: Path) -> pd.DataFrame | None:
     """RUN's betas_compare table (RUN/inputs, copied there by `sa stats summarize`, or RUN/betas_compare.csv)."""
     path = input_table(run, "betas_compare")
-    return pd.read_csv(path) if path is not None else None
+    return read_table(path, what="the β comparison") if path is not None else None
 
 
 def _find_likert(run: Path) -> pd.DataFrame | None:
@@ -367,19 +360,19 @@ def _find_likert(run: Path) -> pd.DataFrame | None:
     path = input_table(run, "likert")
     if path is None:
         return None
-    lk = pd.read_csv(path)
+    lk = read_table(path, what="the Likert answers")
     lk["assistance"] = assistance_label(lk.get("stage", pd.Series("", index=lk.index)), lk["assistance"])
     return lk
 
 
 def _beta_curves_task(run: Path) -> tuple[Callable[..., object], pd.DataFrame, pd.DataFrame | None] | None:
-    """The fit-beta helper's log-loss-over-β figure (`sa_cli.report.beta_curves`) and its tables in RUN, if any."""
+    """`sa fit-beta`'s log-loss-over-β figure (`sa_cli.report.beta_curves`) and its tables in RUN, if any."""
     table = input_table(run, "betas_curves")
     if table is None:
         return None
     betas_path = input_table(run, "betas")
-    betas = pd.read_csv(betas_path) if betas_path is not None else None
-    return plot_beta_curves, pd.read_csv(table), betas
+    betas = read_table(betas_path, what="the β table") if betas_path is not None else None
+    return plot_beta_curves, read_table(table, what="the β curves"), betas
 
 
 def _render(fig_dir: Path, name: str, func: Callable[..., object], args: tuple[object, ...]
