@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from sa_cli.algorithms.perception.ransac import adaptive_budget
 from sa_cli.data import BoolArray, FloatArray, IntArray
 
 __all__ = [
@@ -286,8 +287,7 @@ def ransac_circle(
         k = int(np.argmax(counts))
         if counts[k] > best_count:
             best_count, best = int(counts[k]), (np.array([ux[k], uy[k]]), float(r[k]))
-            w = best_count / n
-            budget = drawn if w >= 1 else int(np.ceil(np.log(1 - probability) / np.log(1 - w**3))) if w > 0 else budget
+            budget = adaptive_budget(budget, drawn, best_count / n, probability)
     if best is None:
         return None
     centre, radius = best

@@ -50,6 +50,17 @@ def lsq_plane(points: FloatArray) -> FloatArray:
 _lsq_plane = lsq_plane  # the earlier private name
 
 
+def adaptive_budget(budget: int, drawn: int, inlier_ratio: float, probability: float, sample_size: int = 3) -> int:
+    """The RANSAC iteration budget after a better model: ``k = log(1 − p) / log(1 − w^s)`` (Fischler & Bolles),
+    w the best inlier ratio so far and s the points per hypothesis; `drawn` when every point is an inlier, the
+    old `budget` when none is."""
+    if inlier_ratio >= 1.0:
+        return drawn
+    if inlier_ratio > 0:
+        return int(np.ceil(np.log(1 - probability) / np.log(1 - inlier_ratio**sample_size)))
+    return budget
+
+
 def ransac_plane(
     xyz: FloatArray,
     threshold: float,
@@ -115,11 +126,7 @@ def ransac_plane(
         k = int(np.argmax(counts))
         if counts[k] > best_count:
             best_count, best_plane = int(counts[k]), np.append(nrm[k], d[k])
-            w = best_count / len(sub)
-            if w >= 1.0:
-                budget = drawn
-            elif w > 0:
-                budget = int(np.ceil(np.log(1 - probability) / np.log(1 - w**3)))
+            budget = adaptive_budget(budget, drawn, best_count / len(sub), probability)
     if best_plane is None:
         return None
     plane = best_plane
