@@ -381,9 +381,7 @@ def replay_trials(
     for m in methods:
         get_method(m)
     batch = TrialBatch.from_trials(trials)
-    # per-trial overrides: β for RBII-2, interface tables for argall-bayes; the others use the config
-    params = {"rbii2": MethodParams(beta=None if betas is None else np.asarray(betas, float)),
-              "argall-bayes": MethodParams(confusion=confusion)}
+    params = _method_params(betas, confusion, np.arange(len(trials)))
     rows = _table_rows(batch)
     columns, results = [], {}
     for m in methods:
@@ -394,6 +392,13 @@ def replay_trials(
             on_progress(1)
     beliefs, predictions = _tables(methods, columns, rows, batch, trials)
     return beliefs, predictions, results, batch
+
+
+def _method_params(betas: np.ndarray | None, confusion: np.ndarray | None, idx: np.ndarray) -> dict[str, MethodParams]:
+    """The per-trial overrides of trials `idx`: β for RBII-2, interface tables for argall-bayes; the other
+    methods use the config."""
+    return {"rbii2": MethodParams(beta=None if betas is None else np.asarray(betas, float)[idx]),
+            "argall-bayes": MethodParams(confusion=None if confusion is None else np.asarray(confusion)[idx])}
 
 
 def _length_buckets(n_steps: np.ndarray, ratio: float = 1.25, min_size: int = 32) -> list[np.ndarray]:
@@ -474,10 +479,7 @@ def _replay_columns(
     n_b, n_k, n_g = batch.goal_mask.shape[0], batch.valid.shape[1], batch.goal_mask.shape[1]
 
     def run(m: str, idx: np.ndarray, sub: TrialBatch) -> MethodResult:
-        # per-trial overrides: β for RBII-2, interface tables for argall-bayes; the others use the config
-        params = {"rbii2": MethodParams(beta=None if betas is None else np.asarray(betas, float)[idx]),
-                  "argall-bayes": MethodParams(confusion=None if confusion is None else np.asarray(confusion)[idx])}
-        return run_method(m, sub, cfg, params.get(m))
+        return run_method(m, sub, cfg, _method_params(betas, confusion, idx).get(m))
 
     jobs = [(m, idx, sub) for m in methods for idx, sub in subs]
     # the longest runs first, so the last to finish is short
