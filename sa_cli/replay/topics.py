@@ -30,10 +30,10 @@ import json
 import math
 import re
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import TypeAlias
+from typing import TypeAlias, TypeVar
 
 import numpy as np
 
@@ -70,6 +70,7 @@ NOT_RECORDED_GOAL = -2
 #: A signal of a map: a topic name (``/sa/ee_pose``), a ``derive:``/``file:``/``filename:`` string, or a
 #: table ``{ topic = "...", field = "..." }``.
 SignalSpec: TypeAlias = "str | dict[str, object]"
+R = TypeVar("R")  # a record type built from timed messages (`_timed_records`)
 
 
 @dataclass(frozen=True)
@@ -669,39 +670,33 @@ def extract_body(src: Source, seg: Segment, clock: Clock) -> dict[str, object]:
     return {"body": rs.interp_linear(s.ts, vals, clock.grid, clock.snap)}
 
 
+def _timed_records(
+    src: Source, seg: Segment, clock: Clock, signal: str, make: Callable[[float, str, str], R], columns: tuple[str, str]
+) -> tuple[R, ...] | None:
+    """The messages of a two-string `signal` as records ``make(t, a, b)`` at their times in the trial, in time
+    order (records may share a time); None if the signal is not recorded."""
+    s = signal_stream(src, seg, signal, dedupe=False)
+    if s is None:
+        return None
+    a, b = s.dt.cols[columns[0]], s.dt.cols[columns[1]]
+    return tuple(make(t, str(a[i]), str(b[i])) for t, i in zip(clock.rel(s.ts), s.idx.tolist(), strict=True))
+
+
 def extract_events(src: Source, seg: Segment, clock: Clock) -> dict[str, object]:
     """Task events (kind, goal) at their times in the trial, in time order (records may share a time)."""
-    s = signal_stream(src, seg, "event", dedupe=False)
-    if s is None:
-        return {}
-    kind, goal = s.dt.cols["kind"], s.dt.cols["goal"]
-    return {"events": tuple(
-        TrialEvent(t, str(kind[i]), str(goal[i])) for t, i in zip(clock.rel(s.ts), s.idx.tolist(), strict=True)
-    )}
+    events = _timed_records(src, seg, clock, "event", TrialEvent, ("kind", "goal"))
+    return {} if events is None else {"events": events}
 
 
 def extract_goal_changes(src: Source, seg: Segment, clock: Clock) -> tuple[GoalChange, ...] | None:
     """The participant's goal-change presses (from, to) at their times in the trial; None if not recorded."""
-    s = signal_stream(src, seg, "goal_change", dedupe=False)
-    if s is None:
-        return None
-    src_goal, dst_goal = s.dt.cols["from_goal"], s.dt.cols["to_goal"]
-    return tuple(
-        GoalChange(t, str(src_goal[i]), str(dst_goal[i]))
-        for t, i in zip(clock.rel(s.ts), s.idx.tolist(), strict=True)
-    )
+    return _timed_records(src, seg, clock, "goal_change", GoalChange, ("from_goal", "to_goal"))
 
 
 def extract_human_predictions(src: Source, seg: Segment, clock: Clock) -> dict[str, object]:
     """Human observers' goal predictions (observer, goal) at their times in the trial."""
-    s = signal_stream(src, seg, "human_prediction", dedupe=False)
-    if s is None:
-        return {}
-    observer, goal = s.dt.cols["observer"], s.dt.cols["goal"]
-    return {"human_predictions": tuple(
-        HumanPrediction(t, str(observer[i]), str(goal[i]))
-        for t, i in zip(clock.rel(s.ts), s.idx.tolist(), strict=True)
-    )}
+    guesses = _timed_records(src, seg, clock, "human_prediction", HumanPrediction, ("observer", "goal"))
+    return {} if guesses is None else {"human_predictions": guesses}
 
 
 def true_goal(
