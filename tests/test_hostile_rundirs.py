@@ -40,6 +40,22 @@ def _interrupt(*args: Any, **kwargs: Any) -> Any:
     raise KeyboardInterrupt
 
 
+def _interrupted_then_raced(monkeypatch: pytest.MonkeyPatch, pipeline: Any, run: Callable[[], Any],
+                            out: Path) -> None:
+    """`run` (writing `out` through `pipeline.write_json`), interrupted, leaves nothing; while another run
+    finishes `out` meanwhile, it is refused and leaves the other run's files. `write_json` is real again after."""
+    real = pipeline.write_json
+    monkeypatch.setattr(pipeline, "write_json", _interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        run()
+    assert not out.exists() and _siblings(out) == []
+    monkeypatch.setattr(pipeline, "write_json", _other_run_finishes(out, real))
+    with pytest.raises(OutputExistsError, match="appeared while"):
+        run()
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]
+    monkeypatch.setattr(pipeline, "write_json", real)
+
+
 @pytest.fixture(scope="module")
 def bmi_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One simulated BMI participant (calibration + 3 pours), written through `sa simulate bmi`'s pipeline."""
@@ -315,16 +331,7 @@ def test_robot_grasp_two_runs_cannot_mix_and_interrupt_leaves_nothing(
         return robot_pipeline.run_grasps(tmp_path / "grasps.json", tmp_path / "scene.json", n_trials=1, cfg=cfg,
                                          out_dir=out, force=force)
 
-    real = robot_pipeline.write_json
-    monkeypatch.setattr(robot_pipeline, "write_json", _interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        run()
-    assert not out.exists() and _siblings(out) == []
-    monkeypatch.setattr(robot_pipeline, "write_json", _other_run_finishes(out, real))
-    with pytest.raises(OutputExistsError, match="appeared while"):
-        run()
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]
-    monkeypatch.setattr(robot_pipeline, "write_json", real)
+    _interrupted_then_raced(monkeypatch, robot_pipeline, run, out)
     with pytest.raises(SystemExit) as exc:  # the CLI refuses it in one line, exit 2
         sa_main(["robot", "grasp", str(tmp_path / "grasps.json"), "--scene", str(tmp_path / "scene.json"),
                  "--trials", "1", "--out", str(out), "-q"])
@@ -357,16 +364,7 @@ def test_robot_counterfactual_two_runs_cannot_mix_and_interrupt_leaves_nothing(
     def run(force: bool = False) -> dict[str, Any]:
         return robot_pipeline.run_counterfactual_logs([tmp_path / "logs"], out_dir=out, force=force)
 
-    real = robot_pipeline.write_json
-    monkeypatch.setattr(robot_pipeline, "write_json", _interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        run()
-    assert not out.exists() and _siblings(out) == []
-    monkeypatch.setattr(robot_pipeline, "write_json", _other_run_finishes(out, real))
-    with pytest.raises(OutputExistsError, match="appeared while"):
-        run()
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "other.csv"]
-    monkeypatch.setattr(robot_pipeline, "write_json", real)
+    _interrupted_then_raced(monkeypatch, robot_pipeline, run, out)
     with pytest.raises(OutputExistsError):
         run()
     summary = run(force=True)
