@@ -192,8 +192,10 @@ class Trial:
         for name in array_fields & set(kwargs):
             kwargs[name] = _ro(kwargs[name], np.int64 if name in int_fields else np.float64)
         for name in ("goal_names", "joint_names", "mode_names", "events", "goal_changes", "human_predictions"):
-            value = kwargs.get(name)
-            if isinstance(value, Iterable):
+            if name in kwargs:
+                value = kwargs[name]
+                if not isinstance(value, Iterable):  # what tuple() itself would raise, with the field named
+                    raise TypeError(f"Trial.create: {name} must be iterable, got {type(value).__name__}")
                 kwargs[name] = tuple(value)
         # The arrays were just given their dtypes above; every field is checked by validate() below.
         trial = cls(**kwargs)  # type: ignore[arg-type]
