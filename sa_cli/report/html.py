@@ -24,7 +24,7 @@ from sa_cli.outputs import check_writable, read_table, require_complete, write_t
 from sa_cli.parallel import ExecutorConfig, map_ordered
 from sa_cli.report import figures as F
 from sa_cli.report.beta_curves import plot_beta_curves
-from sa_cli.report.results import FigureJob, FigureTask, figure_jobs, metric_section, render, render_item, render_task
+from sa_cli.report.results import FigureJob, FigureTask, figure_jobs, metric_section, render, render_item
 from sa_cli.report.rundir import has_examples, input_table, own_other_columns, pick_example_ids, read_example
 from sa_cli.stats.metrics import BETA_STAGE, assistance_label, inference_mask
 from sa_cli.study.analysis import analyze_table
@@ -373,17 +373,6 @@ def _beta_curves_task(run: Path) -> tuple[Callable[..., object], pd.DataFrame, p
     betas_path = input_table(run, "betas")
     betas = read_table(betas_path, what="the β table") if betas_path is not None else None
     return plot_beta_curves, read_table(table, what="the β curves"), betas
-
-
-def _render(fig_dir: Path, name: str, func: Callable[..., object], args: tuple[object, ...]
-            ) -> tuple[str, list[Path], str]:
-    """Build one figure and write its PNG and SVG (:func:`sa_cli.report.results.render_task`)."""
-    return render_task(fig_dir, name, func, args)
-
-
-def _render_job(job: FigureTask) -> tuple[str, list[Path], str]:
-    """:func:`_render` of one ``(fig_dir, name, func, args)`` (the item of `map_ordered`)."""
-    return _render(*job)
 
 
 Task = tuple[str, Callable[..., object], tuple[object, ...]]

@@ -265,10 +265,6 @@ def _chair(name: str, pos: Sequence[float], yaw: float) -> dict:
     return _body(name, "chair", LABEL_CHAIR, parts, pos, yaw, color=(0.45, 0.3, 0.2, 1.0))
 
 
-def _structure_frame(table: dict) -> tuple[np.ndarray, float]:
-    return np.asarray(table["position"][:2]), 2 * math.atan2(table["orientation"][2], table["orientation"][3])
-
-
 def true_structure(scene: dict) -> dict:
     """World geometry of the scene's surface: shape, height, corners (CCW) or centre + radius."""
     s = scene["structure"]
